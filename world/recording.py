@@ -4,6 +4,11 @@ trained on it learns to recover (l5kit's remedy for compounding error).
 Every few seconds the ego is pushed sideways and turned a little over a few steps, then handed
 back to the planner (the expert on the server). The frames record what the ego actually did, so
 the future targets after a push are the expert's recovery.
+
+A push is not the expert's doing and nothing in a frame foretells it, so no target may cross one:
+every push step starts a new l5kit scene (targets stop at a scene's end), and the frames in the middle
+of a push, one-frame scenes without any target, are not written. Without the split, about 40 % of the
+samples taught random swerves (a push within their 1.2 s future), drowning the recovery signal.
 """
 
 from dataclasses import dataclass, replace
@@ -52,7 +57,7 @@ class EpisodeRecorder:
     def __init__(self, writer, config: PerturbationConfig | None = None) -> None:
         self.writer = writer
         self.config = config or PerturbationConfig()
-        self.frames: list[SceneFrame] = []
+        self.segments: list[list[SceneFrame]] = []  # the episode's frames, split at every push step
         self.schedule = np.zeros((0, 2))
 
     def start(self, world: MockWorld) -> None:
@@ -60,13 +65,16 @@ class EpisodeRecorder:
         scenario = world.scenario
         steps = int(round(scenario.duration_s / DT_S))
         self.schedule = perturbation_schedule(np.random.default_rng([scenario.seed, 0x5EED]), steps, self.config)
-        self.frames = [world.scene()]
+        self.segments = [[world.scene()]]
 
     def after_step(self, world: MockWorld) -> None:
         lateral, yaw = self.schedule[world.step - 1]
         if lateral or yaw:
             world.set_ego(perturb(world.ego, lateral, yaw))
-        self.frames.append(world.scene())
+            self.segments.append([])
+        self.segments[-1].append(world.scene())
 
     def finish(self, world: MockWorld) -> None:
-        self.writer.append_scene(self.frames, world.road_map, host="mock-world")
+        for frames in self.segments:
+            if len(frames) > 1:
+                self.writer.append_scene(frames, world.road_map, host="mock-world")

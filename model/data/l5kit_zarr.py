@@ -10,6 +10,8 @@ Our extensions, which l5kit ignores (see ``writer`` for how they are written):
 - root attribute ``bcssn_scene_maps``: one map id (or null) per *committed* scene. When present, only
   that many scenes are read, and the frames, agents and faces past the last committed scene are
   ignored, so a recording cut off mid-scene still reads as its complete scenes.
+- root attribute ``bcssn_scene_ego_extents_m``: [length, width] of the ego of every committed scene.
+  Without it (real l5kit data) the ego has l5kit's extent.
 """
 
 from functools import cached_property
@@ -25,6 +27,7 @@ from model.scene import EMPTY_MAP, RoadMap, SceneFrame
 
 MAPS_GROUP = "bcssn_maps"
 SCENE_MAPS_ATTR = "bcssn_scene_maps"
+SCENE_EGO_EXTENTS_ATTR = "bcssn_scene_ego_extents_m"
 ROAD_MAP_ATTR = "road_map"
 NS_PER_S = 1_000_000_000
 
@@ -58,6 +61,10 @@ class L5kitZarr:
         committed = group.attrs.get(SCENE_MAPS_ATTR)
         self._scene_map_ids: list[str | None] = [None] * len(scenes) if committed is None else list(committed)
         self.scenes: np.ndarray = scenes[:len(self._scene_map_ids)]
+        extents = group.attrs.get(SCENE_EGO_EXTENTS_ATTR)
+        # (S, 2) ego length and width of every scene, metres
+        self.scene_ego_extent_m: np.ndarray = (np.tile(EGO_EXTENT_M[:2], (len(self.scenes), 1)) if extents is None
+                                               else np.array(extents, dtype=np.float64)[:len(self.scenes)])
         frame_end = int(self.scenes["frame_index_interval"][-1, 1]) if len(self.scenes) else 0
         self.frames: np.ndarray = group["frames"][:frame_end]
         agent_end = int(self.frames["agent_index_interval"][-1, 1]) if len(self.frames) else 0
@@ -112,12 +119,12 @@ class L5kitZarr:
         return self.traffic_light_faces[start:end]
 
     def scene_frame(self, frame_index: int, label_threshold: float | None = DEFAULT_LABEL_THRESHOLD) -> SceneFrame:
-        """The frame as the planners see it: the ego with l5kit's extent, the agents that pass the filter."""
+        """The frame as the planners see it: the ego with its scene's extent, the agents that pass the filter."""
         agents = self.frame_agents(frame_index, label_threshold)
         return SceneFrame(
             ego_xy_m=self.ego_xy_m[frame_index],
             ego_yaw_rad=float(self.ego_yaw_rad[frame_index]),
-            ego_extent_m=np.array(EGO_EXTENT_M[:2]),
+            ego_extent_m=self.scene_ego_extent_m[self.frame_scene[frame_index]].copy(),
             ego_velocity_mps=self.ego_velocity_mps[frame_index],
             agents_xy_m=agents["centroid"].astype(np.float64),
             agents_yaw_rad=agents["yaw"].astype(np.float64),

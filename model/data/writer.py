@@ -7,10 +7,11 @@ probabilities one-hot on the l5kit label of the agent's class, no traffic-light 
 
 Maps: each distinct RoadMap is stored once, as JSON in the attributes of the group
 ``bcssn_maps/<map_id>`` (``map_id``: a hash of the JSON), and the root attribute ``bcssn_scene_maps``
-lists the map id of every scene.
+lists the map id of every scene. The root attribute ``bcssn_scene_ego_extents_m`` holds each scene's ego
+length and width (m): l5kit's frames have no ego size, and a recording's ego is not l5kit's car.
 
 Crash safety: a scene is appended in the order map, agents, frames, scenes, and is *committed* by the
-final write of ``bcssn_scene_maps`` (zarr's directory store replaces each file atomically). The reader
+final write of ``bcssn_scene_maps`` (with the ego extents, in the same write of ``.zattrs``; zarr's directory store replaces each file atomically). The reader
 trusts only committed scenes, so a process killed mid-scene leaves every earlier scene readable; rows
 past the last committed scene are ignored. l5kit itself would read the uncommitted rows too.
 """
@@ -26,7 +27,7 @@ import zarr
 
 from model.data.l5kit_format import (AGENT_DTYPE, ARRAY_CHUNKS, ARRAY_DTYPES, COMPRESSOR, FORMAT_VERSION, FRAME_DTYPE,
                                      PERCEPTION_LABELS, SCENE_DTYPE, one_hot_labels, rotation_from_yaw)
-from model.data.l5kit_zarr import MAPS_GROUP, NS_PER_S, ROAD_MAP_ATTR, SCENE_MAPS_ATTR
+from model.data.l5kit_zarr import MAPS_GROUP, NS_PER_S, ROAD_MAP_ATTR, SCENE_EGO_EXTENTS_ATTR, SCENE_MAPS_ATTR
 from model.data.road_map_json import road_map_to_json
 from model.scene import RoadMap, SceneFrame
 
@@ -79,13 +80,14 @@ class ZarrEpisodeWriter:
             raise FileExistsError(f"{self.path} exists (pass overwrite=True to replace it)")
         self._group = zarr.open_group(str(self.path), mode="w")
         self._group.attrs.update({"format_version": FORMAT_VERSION, "labels": list(PERCEPTION_LABELS),
-                                  SCENE_MAPS_ATTR: []})
+                                  SCENE_MAPS_ATTR: [], SCENE_EGO_EXTENTS_ATTR: []})
         compressor = numcodecs.get_codec(COMPRESSOR)
         self._arrays = {name: self._group.create_dataset(name, shape=(0,), chunks=(ARRAY_CHUNKS[name],),
                                                          dtype=dtype, compressor=compressor)
                         for name, dtype in ARRAY_DTYPES.items()}
         self._maps = self._group.create_group(MAPS_GROUP)
         self._scene_map_ids: list[str] = []
+        self._scene_ego_extents_m: list[list[float]] = []
         self._closed = False
 
     def __enter__(self) -> "ZarrEpisodeWriter":
@@ -125,7 +127,9 @@ class ZarrEpisodeWriter:
         frames_array.append(frame_rows)
         self._arrays["scenes"].append(scene_row)
         self._scene_map_ids.append(map_id)
-        self._group.attrs[SCENE_MAPS_ATTR] = self._scene_map_ids  # the commit
+        self._scene_ego_extents_m.append([float(v) for v in np.asarray(frames[0].ego_extent_m)[:2]])
+        self._group.attrs.update({SCENE_EGO_EXTENTS_ATTR: self._scene_ego_extents_m,  # the commit: one write
+                                  SCENE_MAPS_ATTR: self._scene_map_ids})
 
     @property
     def num_scenes(self) -> int:
