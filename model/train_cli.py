@@ -43,6 +43,10 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weight-decay", type=float, default=_default("weight_decay"))
     parser.add_argument("--warmup-epochs", type=float, default=_default("warmup_epochs"))
     parser.add_argument("--patience", type=int, default=_default("patience"), help="early-stopping patience, epochs")
+    parser.add_argument(
+        "--loss-weights", type=float, nargs=3, default=_default("loss_weights"), metavar=("X", "Y", "YAW"),
+        help="weights of the x_m, y_m, yaw_rad squared errors (l5kit: 1 1 1)",
+    )
     parser.add_argument("--seed", type=int, default=_default("seed"))
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last epoch")
     parser.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget (equal-budget comparisons)")
@@ -71,6 +75,7 @@ def run_train(args: argparse.Namespace) -> int:
         weight_decay=args.weight_decay,
         warmup_epochs=args.warmup_epochs,
         patience=args.patience,
+        loss_weights=tuple(args.loss_weights),
         seed=args.seed,
         max_minutes=args.max_minutes,
         max_samples=args.max_samples,

@@ -91,6 +91,16 @@ def test_loss_ignores_unavailable_waypoints() -> None:
     assert availability_weighted_mse(prediction, target, availability).item() == pytest.approx(4.0 / 36)
 
 
+def test_loss_weights_scale_each_coordinate() -> None:
+    prediction = torch.zeros(2, 12, 3)
+    target = torch.zeros(2, 12, 3)
+    target[..., 0], target[..., 1], target[..., 2] = 1.0, 2.0, 3.0  # squared errors 1, 4, 9
+    availability = torch.ones(2, 12)
+    assert availability_weighted_mse(prediction, target, availability, (1.0, 0.0, 0.0)).item() == pytest.approx(1 / 3)
+    assert availability_weighted_mse(prediction, target, availability, (0.0, 10.0, 0.0)).item() == pytest.approx(40 / 3)
+    assert availability_weighted_mse(prediction, target, availability, (1.0, 10.0, 10.0)).item() == pytest.approx(131 / 3)
+
+
 def test_cosine_schedule() -> None:
     assert cosine_factor(0, 100, 0, 0.01) == 1.0
     assert cosine_factor(100, 100, 0, 0.01) == pytest.approx(0.01)

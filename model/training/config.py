@@ -19,6 +19,10 @@ class TrainConfig(BaseModel):
     warmup_epochs: float = Field(0.0, ge=0)
     min_lr_factor: float = Field(0.01, ge=0, le=1)  # cosine floor, as a fraction of lr
     patience: int = Field(5, ge=1)  # epochs without a better validation loss before stopping
+    # Weights of the x_m, y_m, yaw_rad squared errors (l5kit's loss: 1, 1, 1). A single-frame raster does
+    # not show the ego's speed, so much of the x error cannot be learned away, and at 1, 1, 1 it drowns
+    # the lateral signal: networks trained so did not learn to keep their lane (README, "Results").
+    loss_weights: tuple[float, float, float] = (1.0, 30.0, 300.0)
     grad_clip_norm: float | None = Field(5.0, gt=0)  # guards the LSTMs against exploding gradients
     seed: int = 0
     # Wall-clock training budget, summed over resumes; the cosine schedule anneals by it.

@@ -1,4 +1,5 @@
-"""l5kit's planning loss: MSE over (x, y, yaw), each waypoint weighted by its availability."""
+"""l5kit's planning loss: MSE over (x, y, yaw), each waypoint weighted by its availability, optionally
+with a weight per coordinate (l5kit's is 1, 1, 1)."""
 
 import torch
 
@@ -9,12 +10,15 @@ def trajectory_targets(positions: torch.Tensor, yaws: torch.Tensor) -> torch.Ten
 
 
 def availability_weighted_mse(
-    prediction: torch.Tensor, target: torch.Tensor, availability: torch.Tensor
+    prediction: torch.Tensor, target: torch.Tensor, availability: torch.Tensor,
+    coordinate_weights: tuple[float, float, float] = (1.0, 1.0, 1.0),
 ) -> torch.Tensor:
-    """Mean over all B*12*3 elements of availability * (prediction - target)^2, as l5kit does.
+    """Mean over all B*12*3 elements of availability * weight * (prediction - target)^2, as l5kit does
+    (with ``coordinate_weights`` of x_m, y_m, yaw_rad all 1).
 
     prediction, target: (B, 12, 3) x_m, y_m, yaw_rad; availability: (B, 12) in {0, 1}. Unavailable
     waypoints contribute zero but still count in the mean (l5kit's ``torch.mean(mse * weights)``),
     so the loss of a batch does not depend on how many of its waypoints happen to be missing.
     """
-    return ((prediction - target) ** 2 * availability.unsqueeze(-1)).mean()
+    weights = torch.as_tensor(coordinate_weights, dtype=prediction.dtype, device=prediction.device)
+    return ((prediction - target) ** 2 * availability.unsqueeze(-1) * weights).mean()

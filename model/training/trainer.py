@@ -65,12 +65,13 @@ def train(config: TrainConfig, train_set: Dataset, val_set: Dataset) -> TrainRes
         shutdown(runtime)
 
 
-def loss_on_batch(model: nn.Module, batch: dict[str, torch.Tensor], device: torch.device) -> torch.Tensor:
+def loss_on_batch(model: nn.Module, batch: dict[str, torch.Tensor], device: torch.device,
+                  coordinate_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> torch.Tensor:
     """Availability-weighted MSE of ``model`` on one collated dataset batch."""
     image = batch["image"].to(device, non_blocking=True)
     target = trajectory_targets(batch["target_positions"], batch["target_yaws"]).to(device, non_blocking=True)
     availability = batch["target_availabilities"].to(device, non_blocking=True)
-    return availability_weighted_mse(model(image), target, availability)
+    return availability_weighted_mse(model(image), target, availability, coordinate_weights)
 
 
 def seeded_subset(dataset: Dataset, max_samples: int | None, seed: int) -> Dataset:
@@ -229,7 +230,7 @@ class _Run:
             leave=False,
         )
         for batch in bar:
-            loss = loss_on_batch(self.model, batch, self.runtime.device)
+            loss = loss_on_batch(self.model, batch, self.runtime.device, self.config.loss_weights)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if self.config.grad_clip_norm is not None:
@@ -254,7 +255,7 @@ class _Run:
         total, count = 0.0, 0
         for batch in self.val_loader:
             size = len(batch["image"])
-            total += loss_on_batch(self.net, batch, self.runtime.device).item() * size
+            total += loss_on_batch(self.net, batch, self.runtime.device, self.config.loss_weights).item() * size
             count += size
         loss_sum, sample_count = sum_across(self.runtime, [total, float(count)])
         if sample_count == 0:
