@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from bridge.session import DEFAULT_ENDPOINT
+from model.planners.registry import add_planner_arguments
 
 VIEWERS = ("none", "spawn", "web")
 
@@ -16,7 +17,7 @@ def configure_serve(parser: argparse.ArgumentParser) -> None:
                         help=f"Zenoh endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT})")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", default=[],
                         help="join an existing Zenoh router network at ENDPOINT (repeatable) instead of being the router")
-    _planner_args(parser)
+    add_planner_arguments(parser)
     _recording_args(parser)
     parser.add_argument("--reference-planner", default=None,
                         help="also run this planner on every step and report ADE/FDE against it (e.g. expert)")
@@ -35,14 +36,6 @@ def configure_eval(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(run=_eval)
 
 
-def _planner_args(parser: argparse.ArgumentParser) -> None:
-    from model.planners.registry import PLANNERS
-
-    parser.add_argument("--planner", default="bcssn", choices=sorted(PLANNERS),
-                        help="planner to drive with (default: bcssn with the shipped checkpoint)")
-    parser.add_argument("--checkpoint", type=Path, help="checkpoint of a learned planner (default: the shipped BCSSN)")
-
-
 def _recording_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", type=Path, help="Rerun recording path (default: runs/<time>-<planner>.rrd)")
     parser.add_argument("--no-record", action="store_true", help="do not write a Rerun recording")
@@ -51,7 +44,7 @@ def _recording_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _closed_loop_args(parser: argparse.ArgumentParser, default_episodes: int) -> None:
-    _planner_args(parser)
+    add_planner_arguments(parser)
     _recording_args(parser)
     parser.add_argument("--episodes", type=int, default=default_episodes)
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED+i")

@@ -76,3 +76,32 @@ def _writer(path: Path | None) -> contextlib.AbstractContextManager:
     from model.data.writer import ZarrEpisodeWriter
 
     return ZarrEpisodeWriter(path)
+
+
+def configure_lane_keeping(parser: argparse.ArgumentParser) -> None:
+    from model.planners.registry import add_planner_arguments
+
+    add_planner_arguments(parser)
+    parser.add_argument("--episodes", type=int, default=10, metavar="N", help="episode starts to perturb (default 10)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="episode i uses seed S + i")
+    parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the fit here")
+    parser.set_defaults(run=run_lane_keeping)
+
+
+def run_lane_keeping(args: argparse.Namespace) -> int:
+    import json
+
+    from model.planners.registry import make_planner
+    from world.lane_keeping import lane_keeping_response
+
+    planner = make_planner(args.planner, args.checkpoint)
+    response = lane_keeping_response(planner, args.episodes, args.seed)
+    print(f"{args.planner}{'' if args.checkpoint is None else f' ({args.checkpoint})'}: plan end y = "
+          f"{response.offset_gain:+.3f} * offset_m {response.heading_gain_per_rad:+.2f} * heading_rad "
+          f"{response.bias_m:+.3f} m (rms residual {response.residual_rms_m:.3f} m, {response.samples} plans)")
+    if args.json is not None:
+        record = {"planner": args.planner, "checkpoint": None if args.checkpoint is None else str(args.checkpoint),
+                  "episodes": args.episodes, "seed": args.seed, **response.as_dict()}
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(record, indent=2) + "\n")
+    return 0

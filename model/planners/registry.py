@@ -1,5 +1,6 @@
 """Planner registry: name -> factory. The server, demo and eval build planners only through here."""
 
+import argparse
 from collections.abc import Callable
 from pathlib import Path
 
@@ -48,3 +49,10 @@ def make_planner(name: str, checkpoint: Path | None = None) -> Planner:
     except KeyError:
         raise ValueError(f"unknown planner {name!r}; known: {', '.join(PLANNERS)}") from None
     return factory(checkpoint)
+
+
+def add_planner_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--planner`` and ``--checkpoint``, as every sub-command that builds a planner takes them."""
+    parser.add_argument("--planner", default="bcssn", choices=sorted(PLANNERS),
+                        help="planner to drive with (default: bcssn with the shipped checkpoint)")
+    parser.add_argument("--checkpoint", type=Path, help="checkpoint of a learned planner (default: the shipped BCSSN)")
