@@ -33,22 +33,58 @@ bench: setup
 	$(BIN)/python bench/bench_recording.py --json out/bench_recording.json
 
 # The paper's Table 1 on our worlds: expert data (perturbed), every network trained with the same data
-# and the same budget (TABLE_MINUTES of one CPU thread each), closed-loop eval on held-out seeds.
+# and the same budget (TABLE_MINUTES of one CPU thread each, two trainings at a time on two cores),
+# closed-loop eval on held-out seeds (one at a time, so the latency column is not contended).
+# `make table` starts from scratch; the file rules below let a single piece be redone.
 TABLE_MINUTES ?= 20
 TABLE_EPISODES ?= 30
 NETWORKS := bcssn resnet50 repvgg_a0 vit_tiny
+TABLE_PLANNERS := expert constant-velocity $(NETWORKS)
 TRAIN := OMP_NUM_THREADS=1 $(BIN)/bcssn-sim train --data out/data/train.zarr --val out/data/val.zarr \
-	--epochs 3 --batch-size 32 --lr 1e-3 --patience 3 --seed 0 --max-minutes $(TABLE_MINUTES) --no-progress
+	--epochs 3 --batch-size 32 --lr 1e-3 --loss-weights 1 30 300 --patience 3 --seed 0 \
+	--max-minutes $(TABLE_MINUTES) --no-progress
 EVAL := $(BIN)/bcssn-sim eval --episodes $(TABLE_EPISODES) --seed 0 --no-record
+LANE_KEEPING := $(BIN)/bcssn-sim lane-keeping --episodes 10 --seed 0
+TABLE_NOTE := Ours, on the bcssn-sim mock world ($(TABLE_EPISODES) episodes of the scenario suite, held-out seeds \
+	0-$$(($(TABLE_EPISODES) - 1)), dynamic ego, privileged perception); every network trained on the same 150 perturbed \
+	expert episodes (seeds 1000-1149) with the same command, loss weights and budget ($(TABLE_MINUTES) minutes of one \
+	CPU thread; make table). Not the paper's numbers: the paper evaluated on l5kit with its semantic map. Collisions \
+	per 1000 miles are front / side / rear / total; ADE/FDE are the plans against the expert's plan on the same \
+	observations; lane keeping is bcssn-sim lane-keeping (the plan's lateral end point, m, per m of offset and per \
+	rad of heading error from the lane; the expert's answer is the target).
 
 table: setup
-	rm -rf out/data
-	$(BIN)/bcssn-sim demo --planner expert --episodes 150 --seed 1000 --no-record --record-zarr out/data/train.zarr
-	$(BIN)/bcssn-sim demo --planner expert --episodes 5 --seed 5000 --no-record --record-zarr out/data/val.zarr
-	for net in $(NETWORKS); do $(TRAIN) --model $$net --out out/train/$$net || exit 1; done
-	$(EVAL) --planner expert --json out/eval/expert.json
-	$(EVAL) --planner constant-velocity --json out/eval/constant-velocity.json
-	for net in $(NETWORKS); do OMP_NUM_THREADS=1 $(EVAL) --planner network \
-	  --checkpoint out/train/$$net/best.safetensors --json out/eval/$$net.json || exit 1; done
-	$(BIN)/bcssn-sim report out/eval/expert.json out/eval/constant-velocity.json \
-	  $(foreach net,$(NETWORKS),out/eval/$(net).json) --out results/table1
+	rm -rf out/data out/train out/eval out/lane_keeping
+	$(MAKE) -j2 $(foreach net,$(NETWORKS),out/train/$(net)/best.safetensors)
+	$(MAKE) -j1 results/table1.md
+
+out/data/train.zarr: $(VENV)/.installed
+	rm -rf $@
+	$(BIN)/bcssn-sim demo --planner expert --episodes 150 --seed 1000 --no-record --record-zarr $@
+
+out/data/val.zarr: $(VENV)/.installed
+	rm -rf $@
+	$(BIN)/bcssn-sim demo --planner expert --episodes 5 --seed 5000 --no-record --record-zarr $@
+
+# Checkpoints are results (the shipped one is copied from here), not intermediate files to delete.
+.PRECIOUS: out/train/%/best.safetensors
+out/train/%/best.safetensors: | out/data/train.zarr out/data/val.zarr
+	rm -rf out/train/$*
+	$(TRAIN) --model $* --out out/train/$*
+
+out/eval/expert.json out/eval/constant-velocity.json: out/eval/%.json: $(VENV)/.installed
+	$(EVAL) --planner $* --json $@
+
+out/eval/%.json: out/train/%/best.safetensors
+	OMP_NUM_THREADS=1 $(EVAL) --planner network --checkpoint $< --json $@
+
+out/lane_keeping/expert.json out/lane_keeping/constant-velocity.json: out/lane_keeping/%.json: $(VENV)/.installed
+	$(LANE_KEEPING) --planner $* --json $@
+
+out/lane_keeping/%.json: out/train/%/best.safetensors
+	OMP_NUM_THREADS=1 $(LANE_KEEPING) --planner network --checkpoint $< --json $@
+
+results/table1.md: $(foreach planner,$(TABLE_PLANNERS),out/eval/$(planner).json out/lane_keeping/$(planner).json)
+	$(BIN)/bcssn-sim report $(foreach planner,$(TABLE_PLANNERS),out/eval/$(planner).json) \
+	  --lane-keeping $(foreach planner,$(TABLE_PLANNERS),out/lane_keeping/$(planner).json) \
+	  --out results/table1 --note "$(TABLE_NOTE)"
