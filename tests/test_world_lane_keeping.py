@@ -30,3 +30,12 @@ def test_cli_writes_the_fit(tmp_path, capsys):
     record = json.loads(out.read_text())
     assert record["planner"] == "expert" and record["samples"] == 30 and record["offset_gain"] < -0.4
     assert "offset_m" in capsys.readouterr().out
+
+
+def test_the_shipped_bcssn_keeps_its_lane():
+    """A checkpoint whose plans ignore the lane drifts out of it in closed loop (README, Results)."""
+    from model.planners.learned import NetworkPlanner
+
+    response = lane_keeping_response(NetworkPlanner(), episodes=5)
+    assert response.offset_gain < -0.2
+    assert response.heading_gain_per_rad < -5.0
