@@ -10,7 +10,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from bridge.convert import scene_from_observation, trajectory_to_world, waypoints
-from model.planners.base import Planner, PlanningInput
+from model.planners.base import Planner, planning_input
 from model.scene import RoadMap, SceneFrame
 from server.perception import CameraTracker
 from dynamics import ControllerMemory, TrajectoryController, VehicleState
@@ -49,14 +49,13 @@ class PlanningPipeline:
     def plan_batch(self, requests: list[StepRequest]) -> list[StepResult]:
         started = time.perf_counter()
         scenes = [self._scene(r) for r in requests]
-        rasters = [self._raster(r, s) for r, s in zip(requests, scenes)]
-        inputs = [PlanningInput(scene=s, road_map=r.road_map, raster=ra) for r, s, ra in zip(requests, scenes, rasters)]
+        inputs = [planning_input(self.planner, s, r.road_map, r.observation.raster) for r, s in zip(requests, scenes)]
         trajectories = np.asarray(self.planner.plan(inputs), dtype=np.float64)
         if trajectories.shape != (len(requests), 12, 3) or not np.isfinite(trajectories).all():
             raise RuntimeError(f"planner {self.planner.name} returned {trajectories.shape}, finite="
                                f"{np.isfinite(trajectories).all()}; expected ({len(requests)}, 12, 3) finite")
         latency_ms = (time.perf_counter() - started) * 1e3
-        results = [self._result(r, s, ra, t, latency_ms) for r, s, ra, t in zip(requests, scenes, rasters, trajectories)]
+        results = [self._result(r, i.scene, i.raster, t, latency_ms) for r, i, t in zip(requests, inputs, trajectories)]
         if self.reference is None:
             return results
         errors = displacement_errors(trajectories, np.asarray(self.reference.plan(inputs)))
@@ -67,15 +66,6 @@ class PlanningPipeline:
         if request.camera_tracker is not None and obs.camera is not None:
             return scene_from_observation(obs, request.camera_tracker.agents(obs.camera, obs.sim_time_s))
         return scene_from_observation(obs)
-
-    def _raster(self, request: StepRequest, scene: SceneFrame) -> np.ndarray | None:
-        if request.observation.raster is not None:
-            return request.observation.raster
-        if not self.planner.needs_raster:
-            return None
-        from model.raster import rasterize
-
-        return rasterize(scene, request.road_map)
 
     def _result(self, request: StepRequest, scene: SceneFrame, raster: np.ndarray | None, trajectory: np.ndarray,
                 latency_ms: float) -> StepResult:

@@ -58,3 +58,27 @@ def test_missing_checkpoint_names_the_train_command(tmp_path: Path) -> None:
         NetworkPlanner(tmp_path / "absent.safetensors")
     assert default_checkpoint_path().name == "bcssn_default.safetensors"
     assert default_checkpoint_path().parent.name == "weights"
+
+
+def test_planning_input_renders_the_raster_only_for_a_planner_that_needs_one(checkpoint: Path) -> None:
+    from model.planners.base import planning_input
+    from model.planners.expert import ExpertPlanner
+    from model.raster import rasterize
+
+    network = planning_input(NetworkPlanner(checkpoint), scene(), EMPTY_MAP)
+    assert np.array_equal(network.raster, rasterize(scene(), EMPTY_MAP))
+    assert planning_input(ExpertPlanner(), scene(), EMPTY_MAP).raster is None
+    sent = np.zeros((224, 224, 5), dtype=np.float32)
+    assert planning_input(NetworkPlanner(checkpoint), scene(), EMPTY_MAP, sent).raster is sent  # the world's own
+
+
+def test_a_network_drives_the_in_process_loop(checkpoint: Path) -> None:
+    from bridge.convert import road_map_from_message
+    from world.loop import LOCAL_WORLD_ID, plan_action
+    from world.sim import MockWorld
+
+    world = MockWorld()
+    world.reset("plain", 0, 0)
+    road_map = road_map_from_message(world.map_message(LOCAL_WORLD_ID))
+    action = plan_action(NetworkPlanner(checkpoint), world.observation(LOCAL_WORLD_ID), road_map)
+    assert len(action.trajectory_ego) == 12 and len(action.trajectory_world) == 12

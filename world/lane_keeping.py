@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from bridge.convert import road_map_from_message
-from model.planners.base import Planner, PlanningInput
+from model.planners.base import Planner, planning_input
 from world.loop import LOCAL_WORLD_ID
 from world.recording import perturb
 from world.scenarios import suite_schedule
@@ -42,8 +42,6 @@ def lane_keeping_response(planner: Planner, episodes: int = 10, seed: int = 0,
                           offsets_m: tuple[float, ...] = OFFSETS_M,
                           headings_rad: tuple[float, ...] = HEADINGS_RAD) -> LaneKeepingResponse:
     """Perturb the first frame of ``episodes`` episodes of the suite (seeds ``seed``..) and fit the response."""
-    from model.raster import rasterize  # only the planners that need a raster pay for it
-
     world = MockWorld()
     rows, ends = [], []
     for episode_id, (scenario, episode_seed) in enumerate(suite_schedule("all", episodes, seed)):
@@ -54,9 +52,7 @@ def lane_keeping_response(planner: Planner, episodes: int = 10, seed: int = 0,
         for offset in offsets_m:
             for heading in headings_rad:
                 world.set_ego(perturb(start, offset, heading))
-                scene = world.scene()
-                raster = rasterize(scene, road_map) if getattr(planner, "needs_raster", False) else None
-                batch.append(PlanningInput(scene=scene, road_map=road_map, raster=raster))
+                batch.append(planning_input(planner, world.scene(), road_map))
                 rows.append((offset, heading, 1.0))
         ends.extend(planner.plan(batch)[:, -1, 1])
     design, y_end = np.array(rows), np.array(ends)

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from typing import Protocol
 
 from bridge.convert import road_map_from_message, scene_from_observation, trajectory_to_world, waypoints
-from model.planners.base import Planner, PlanningInput
+from model.planners.base import Planner, planning_input
 from model.scene import RoadMap
 from unity_protocol.messages import Action, Controls, Observation
 from world.metrics import EpisodeMetrics
@@ -55,7 +55,7 @@ def plan_action(planner: Planner, observation: Observation, road_map: RoadMap) -
     """The planner's Action for one observation (a batch of one)."""
     scene = scene_from_observation(observation)
     start = time.perf_counter()
-    (plan,) = planner.plan([PlanningInput(scene=scene, road_map=road_map)])
+    (plan,) = planner.plan([planning_input(planner, scene, road_map)])
     latency_ms = 1000.0 * (time.perf_counter() - start)
     return Action(world_id=observation.world_id, episode_id=observation.episode_id, step=observation.step,
                   trajectory_ego=waypoints(plan),

@@ -11,8 +11,8 @@ lists the map id of every scene. The root attribute ``bcssn_scene_ego_extents_m`
 length and width (m): l5kit's frames have no ego size, and a recording's ego is not l5kit's car.
 
 Crash safety: a scene is appended in the order map, agents, frames, scenes, and is *committed* by the
-final write of ``bcssn_scene_maps`` (with the ego extents, in the same write of ``.zattrs``; zarr's directory store replaces each file atomically). The reader
-trusts only committed scenes, so a process killed mid-scene leaves every earlier scene readable; rows
+final write of ``bcssn_scene_maps`` (with the ego extents, in the same write of ``.zattrs``; zarr's
+directory store replaces each file atomically). The reader trusts only committed scenes, so a process killed mid-scene leaves every earlier scene readable; rows
 past the last committed scene are ignored. l5kit itself would read the uncommitted rows too.
 """
 

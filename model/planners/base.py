@@ -36,3 +36,14 @@ class Planner(Protocol):
     needs_raster: bool
 
     def plan(self, batch: list[PlanningInput]) -> np.ndarray: ...
+
+
+def planning_input(planner: Planner, scene: SceneFrame, road_map: RoadMap,
+                   raster: np.ndarray | None = None) -> PlanningInput:
+    """``planner``'s request for ``scene``: the world's ``raster`` when it sent one, else one rendered here
+    with the training data's code (model.raster) if the planner needs it."""
+    if raster is None and planner.needs_raster:
+        from model.raster import rasterize  # torch-free, but only raster planners pay its import
+
+        raster = rasterize(scene, road_map)
+    return PlanningInput(scene=scene, road_map=road_map, raster=raster)
