@@ -10,12 +10,21 @@ L5KIT_SAMPLE_ENV = "BCSSN_L5KIT_SAMPLE"
 L5KIT_SAMPLE_DEFAULT = REPO_ROOT.parent / "shared" / "data" / "l5kit_sample" / "single_scene.zarr"
 
 
+def under_ci() -> bool:
+    """CI sets CI=true and lays ../shared beside its clone: nothing may be skipped there."""
+    return os.environ.get("CI", "").lower() in ("1", "true")
+
+
 @pytest.fixture(scope="session")
 def l5kit_sample_path() -> Path:
-    """Path of the real one-scene l5kit zarr; skips the test when it is not on this machine."""
+    """Path of the real one-scene l5kit zarr. Where it is not on the machine the test skips, except under
+    CI, where a missing sample is a failure (so these tests cannot pass there by skipping)."""
     path = Path(os.environ.get(L5KIT_SAMPLE_ENV, L5KIT_SAMPLE_DEFAULT))
     if not (path / "frames" / ".zarray").is_file():
-        pytest.skip(f"l5kit sample not found at {path} (set {L5KIT_SAMPLE_ENV} to its single_scene.zarr)")
+        message = f"l5kit sample not found at {path} (set {L5KIT_SAMPLE_ENV} to its single_scene.zarr)"
+        if under_ci():
+            pytest.fail(f"{message}; CI must have ../shared beside its clone")
+        pytest.skip(message)
     return path
 
 

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from bridge.unity_client import UnityAgent, UnityBody, UnityLane, agent_box, ego_state, lane
+from conftest import under_ci
 from unity_protocol.codec import encode
 from unity_protocol.messages import AgentLabel, MapMessage, Observation
 
@@ -50,6 +51,8 @@ def _run(command: list[str], what: str, timeout_s: float) -> subprocess.Complete
 @pytest.fixture(scope="module")
 def toolchain() -> dict[str, str]:
     if os.environ.get("BCSSN_SKIP_CSHARP") == "1":
+        if under_ci():
+            pytest.fail("BCSSN_SKIP_CSHARP=1 is refused under CI: the C# tests must run there")
         pytest.skip("BCSSN_SKIP_CSHARP=1: C# tests skipped")
     tools = {name: shutil.which(name) for name in ("mcs", "mono", "nunit-console")}
     missing = [name for name, path in tools.items() if path is None]
