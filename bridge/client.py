@@ -1,14 +1,24 @@
-"""WorldClient: what any world (the mock world, the Unity reference client) runs to talk to the server.
+"""WorldClient: what any world (the mock world, the Unity reference client) runs to talk to a server.
 
 Lockstep: ``step(observation)`` sends the observation as a query and returns the server's Action.
 Streaming: ``publish(observation)`` puts it, ``latest_action()`` returns the newest Action received.
-The client survives a server restart: when the server does not answer, or answers that it does not
-know this world, the client repeats the handshake and the episode's map and tries again.
+
+Finding a server: the client asks ``bcssn/v1/server/*/info`` for every server on the Zenoh network,
+picks the least loaded, and talks to it alone on server-scoped keys (so that one server plans each
+step). Where no server answers that (a 1.0 server), it falls back to the unscoped keys.
+
+Faults: when its server does not answer, says it does not know this world, or its liveliness token
+goes, the client finds a server again (the same one restarted, or another), repeats the handshake and
+the episode's map, and retries, backing off, until ``reconnect_deadline_s`` has passed without an answer.
 """
 
 import logging
+from collections import deque
 import threading
 import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
 
 import zenoh
@@ -23,26 +33,42 @@ log = logging.getLogger(__name__)
 
 
 class ServerUnavailable(ConnectionError):
-    """The server did not answer within the client's reconnect deadline."""
+    """No server answered within the client's reconnect deadline."""
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    """How a client waits for a server: backoff from ``initial_s`` doubling to ``max_s`` between tries,
+    until ``deadline_s`` has passed without an answer; a line at most every ``report_every_s``."""
+
+    deadline_s: float = 120.0
+    initial_s: float = 0.1
+    max_s: float = 2.0
+    report_every_s: float = 1.0
 
 
 class WorldClient:
     """One world's connection to a bcssn-sim server (Zenoh client mode)."""
 
     def __init__(self, hello: WorldHello, connect: list[str] | None = None, query_timeout_s: float = 5.0,
-                 reconnect_deadline_s: float = 30.0) -> None:
-        self.hello = hello
+                 reconnect_deadline_s: float = 120.0, zenoh_config: Path | None = None,
+                 discovery_timeout_s: float = 1.0) -> None:
+        self.hello = hello if hello.instance_id else hello.model_copy(update={"instance_id": uuid.uuid4().hex[:16]})
         self.connect_endpoints = connect or [DEFAULT_ENDPOINT]
         self.query_timeout_s = query_timeout_s
-        self.reconnect_deadline_s = reconnect_deadline_s
+        self.retry = RetryPolicy(deadline_s=reconnect_deadline_s)
+        self.zenoh_config = zenoh_config
+        self.discovery_timeout_s = discovery_timeout_s
         self.server_info: ServerInfo | None = None
-        self.errors: list[ErrorMessage] = []
+        self.server_id: str | None = None  # None: the unscoped (1.0) keys
+        self.errors: deque[ErrorMessage] = deque(maxlen=1000)  # the latest refusals on the error key
         self._map: MapMessage | None = None
         self._session: zenoh.Session | None = None
-        self._token = None
-        self._subscribers: list = []
+        self._entities: list = []
         self._latest_action: Action | None = None
+        self._server_lost = threading.Event()
         self._lock = threading.Lock()
+        self._last_report_s = 0.0
 
     @property
     def world_id(self) -> str:
@@ -56,20 +82,25 @@ class WorldClient:
         self.close()
 
     def connect(self) -> ServerInfo:
-        """Open the session (retrying until the deadline), hold the liveliness token, do the handshake."""
-        deadline = time.monotonic() + self.reconnect_deadline_s
+        """Open the session (retrying until the deadline), hold the liveliness token, find a server, say hello."""
+        deadline = time.monotonic() + self.retry.deadline_s
+        backoff = self.retry.initial_s
         while self._session is None:
             try:
-                self._session = open_session("client", connect=self.connect_endpoints)
+                self._session = open_session("client", connect=self.connect_endpoints, config_file=self.zenoh_config)
             except zenoh.ZError as exc:
                 if time.monotonic() > deadline:
-                    raise ServerUnavailable(f"no Zenoh router at {self.connect_endpoints}: {exc}") from exc
-                time.sleep(0.2)
+                    raise ServerUnavailable(f"no Zenoh router at {self.connect_endpoints} for "
+                                            f"{self.retry.deadline_s:.0f} s: {exc}") from exc
+                self._report(f"no Zenoh router at {self.connect_endpoints} yet; retrying")
+                backoff = self._sleep(backoff)
         try:
-            self._token = self._session.liveliness().declare_token(keys.alive(self.world_id))
-            self._subscribers = [
-                self._session.declare_subscriber(keys.error(self.world_id), self._on_error),
-                self._session.declare_subscriber(keys.action(self.world_id), self._on_action),
+            session = self._session
+            self._entities = [
+                session.liveliness().declare_token(keys.alive(self.world_id)),
+                session.declare_subscriber(keys.error(self.world_id), self._on_error),
+                session.declare_subscriber(keys.action(self.world_id), self._on_action),
+                session.liveliness().declare_subscriber(keys.ALL_SERVERS_ALIVE, self._on_server_liveliness),
             ]
             return self._handshake(deadline)
         except BaseException:  # a refused or unanswered handshake must not leave the session open
@@ -79,15 +110,15 @@ class WorldClient:
     def send_map(self, road_map: MapMessage) -> None:
         """Send the episode's map and wait for the server's acknowledgement; re-sent after a reconnect."""
         self._map = road_map
-        self._request(keys.map_(self.world_id), road_map, ServerInfo)
+        self._request("map", road_map, ServerInfo)
 
     def step(self, observation: Observation) -> Action:
         """Lockstep: the server's Action for this observation. Raises ProtocolError if it was refused."""
-        return self._request(keys.step(self.world_id), observation, Action)
+        return self._request("step", observation, Action)
 
     def publish(self, observation: Observation) -> None:
         """Streaming: put the observation; the server plans on the latest one it has."""
-        self._require_session().put(keys.observation(self.world_id), encode(observation))
+        self._require_session().put(keys.observation(self.world_id, self.server_id), encode(observation))
 
     def latest_action(self) -> Action | None:
         """Streaming: the newest Action received so far (None before the first)."""
@@ -96,45 +127,73 @@ class WorldClient:
 
     def end_episode(self, summary: EpisodeEnd) -> None:
         """Report the episode's metrics; acknowledged, so it is on the server before this returns."""
-        self._request(keys.episode(self.world_id), summary, ServerInfo)
+        self._request("episode", summary, ServerInfo)
 
     def close(self) -> None:
-        for entity in [*self._subscribers, self._token]:
-            if entity is not None:
-                entity.undeclare()
-        self._subscribers, self._token = [], None
+        for entity in self._entities:
+            entity.undeclare()
+        self._entities = []
         if self._session is not None:
             self._session.close()
             self._session = None
 
+    # finding a server ------------------------------------------------------------------------------
     def _handshake(self, deadline: float) -> ServerInfo:
+        backoff = self.retry.initial_s
         while True:
-            reply = self._query_once(keys.SERVER_INFO, self.hello)
-            if isinstance(reply, ServerInfo):
-                self.server_info = reply
-                return reply
-            if isinstance(reply, ErrorMessage):
-                raise ProtocolError(reply.code, reply.message, reply.field)
+            self._server_lost.clear()
+            for server_id in self._candidates():
+                reply = self._query_once(keys.hello(self.world_id, server_id), self.hello)
+                if isinstance(reply, ServerInfo):
+                    self.server_info, self.server_id = reply, server_id
+                    log.info("world %s: served by %s", self.world_id, server_id or f"{reply.server_id} (unscoped keys)")
+                    return reply
+                if isinstance(reply, ErrorMessage):
+                    raise ProtocolError(reply.code, reply.message, reply.field)
             if time.monotonic() > deadline:
-                raise ServerUnavailable(f"server at {self.connect_endpoints} did not answer the handshake")
-            time.sleep(0.1)
+                raise ServerUnavailable(f"no server at {self.connect_endpoints} answered the handshake for "
+                                        f"{self.retry.deadline_s:.0f} s")
+            self._report("no server answers yet; retrying")
+            backoff = self._sleep(backoff)
 
-    def _request(self, key: str, message: Message, expected: type[Message]) -> Message:
-        """Query ``key``; on silence or an unknown-world answer, redo the handshake (and map) and retry."""
-        deadline = time.monotonic() + self.reconnect_deadline_s
+    def _candidates(self) -> list[str | None]:
+        """Servers to try, least loaded first (ties by id); the unscoped 1.0 keys when none announces itself."""
+        infos = []
+        for reply in self._require_session().get(keys.ALL_SERVERS_INFO, timeout=self.discovery_timeout_s):
+            if reply.ok is None:
+                continue
+            try:
+                message = decode(reply.ok.payload.to_bytes())
+            except ProtocolError as exc:
+                log.warning("world %s: undecodable server info: %s", self.world_id, exc)
+                continue
+            if isinstance(message, ServerInfo):
+                infos.append(message)
+        if not infos:
+            return [None]
+        return [info.server_id for info in sorted(infos, key=lambda i: (i.worlds, i.server_id))]
+
+    # requests --------------------------------------------------------------------------------------
+    def _request(self, leaf: str, message: Message, expected: type[Message]) -> Message:
+        """Query ``leaf``; on silence, a lost server or an unknown-world answer, find a server again, repeat the
+        handshake (and map) and retry, until the deadline passes without an answer."""
+        deadline = time.monotonic() + self.retry.deadline_s
         while True:
-            reply = self._query_once(key, message)
+            reply = None if self._server_lost.is_set() else self._query_once(self._key(leaf), message)
             if isinstance(reply, expected):
                 return reply
             if isinstance(reply, ErrorMessage) and not self._recoverable(reply, message):
                 raise ProtocolError(reply.code, reply.message, reply.field)
             if time.monotonic() > deadline:
-                raise ServerUnavailable(f"no answer on {key} for {self.reconnect_deadline_s:.0f} s")
-            log.info("world %s: server %s; repeating the handshake", self.world_id,
-                     "did not answer" if reply is None else "lost this world")
+                raise ServerUnavailable(f"no answer on {self._key(leaf)} for {self.retry.deadline_s:.0f} s")
+            self._report(f"server {self.server_id or '(unscoped)'} "
+                         f"{'lost this world' if reply is not None else 'is gone or silent'}; finding a server")
             self._handshake(deadline)
             if self._map is not None and message is not self._map:
-                self._request(keys.map_(self.world_id), self._map, ServerInfo)
+                self._request("map", self._map, ServerInfo)
+
+    def _key(self, leaf: str) -> str:
+        return keys.scoped(self.world_id, self.server_id, leaf)
 
     def _recoverable(self, error: ErrorMessage, message: Message) -> bool:
         """A restarted server has forgotten this world (and so its map): that is cured by re-announcing."""
@@ -148,12 +207,23 @@ class WorldClient:
         for reply in replies:
             if reply.ok is not None:
                 return decode(reply.ok.payload.to_bytes())
+            log.warning("world %s: error reply on %s: %s", self.world_id, key, reply.err.payload.to_bytes()[:200])
         return None
 
     def _require_session(self) -> zenoh.Session:
         if self._session is None:
             raise RuntimeError("WorldClient is not connected; call connect() or use it as a context manager")
         return self._session
+
+    def _sleep(self, backoff_s: float) -> float:
+        time.sleep(backoff_s)
+        return min(backoff_s * 2, self.retry.max_s)
+
+    def _report(self, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last_report_s >= self.retry.report_every_s:
+            self._last_report_s = now
+            log.warning("world %s: %s", self.world_id, text)
 
     # Zenoh callbacks: no Zenoh calls in here, only decoding and storing.
     def _on_error(self, sample: zenoh.Sample) -> None:
@@ -167,6 +237,15 @@ class WorldClient:
         if isinstance(message, Action):
             with self._lock:
                 self._latest_action = message
+
+    def _on_server_liveliness(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE and self.server_id is not None:
+            try:
+                gone = keys.server_id_of(str(sample.key_expr))
+            except ValueError:
+                return
+            if gone == self.server_id:
+                self._server_lost.set()
 
     def _decode_sample(self, sample: zenoh.Sample) -> Message | None:
         try:

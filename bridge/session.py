@@ -1,19 +1,26 @@
 """Zenoh session set-up shared by both ends of the wire: explicit endpoints, multicast scouting off."""
 
+import argparse
 import json
 import threading
+from pathlib import Path
 
 import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
-def zenoh_config(mode: str, listen: list[str] | None = None, connect: list[str] | None = None) -> zenoh.Config:
+def zenoh_config(mode: str, listen: list[str] | None = None, connect: list[str] | None = None,
+                 config_file: Path | None = None) -> zenoh.Config:
     """A Zenoh config: ``mode`` router | peer | client; endpoints like ``tcp/127.0.0.1:7447``.
 
+    ``config_file``: a Zenoh JSON5 config (TLS certificates, user/password, access control, ...) that
+    these settings are laid over: its own mode and endpoints are replaced by ours where we give them.
     Multicast scouting is off so that tests and demos on one machine never find each other by accident.
     """
-    config = zenoh.Config()
+    if config_file is not None and not Path(config_file).is_file():
+        raise FileNotFoundError(f"Zenoh config {config_file} does not exist")
+    config = zenoh.Config() if config_file is None else zenoh.Config.from_file(str(config_file))
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
     if listen is not None:
@@ -23,17 +30,25 @@ def zenoh_config(mode: str, listen: list[str] | None = None, connect: list[str] 
     return config
 
 
+def add_zenoh_config_argument(parser: argparse.ArgumentParser) -> None:
+    """``--zenoh-config FILE``, as every command that opens a Zenoh session takes it."""
+    parser.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE.json5",
+                        help="a Zenoh JSON5 config (TLS / mTLS certificates, user-password, access control) laid "
+                             "under this command's own mode and endpoints; see the README's 'Security'")
+
+
 _OPEN_SESSIONS: list[zenoh.Session] = []  # zenoh sessions take no weak references
 
 
-def open_session(mode: str, listen: list[str] | None = None, connect: list[str] | None = None) -> zenoh.Session:
+def open_session(mode: str, listen: list[str] | None = None, connect: list[str] | None = None,
+                 config_file: Path | None = None) -> zenoh.Session:
     """Open a session; raises ``zenoh.ZError`` when it cannot (e.g. the listen port is taken).
 
     Sessions still open when the interpreter exits are closed then: zenoh-python runs callbacks on a
     non-daemon thread that lives as long as the session, so a process that forgot one (a CLI failing
     with an exception) would hang at exit instead of exiting.
     """
-    session = zenoh.open(zenoh_config(mode, listen, connect))
+    session = zenoh.open(zenoh_config(mode, listen, connect, config_file))
     _OPEN_SESSIONS[:] = [s for s in _OPEN_SESSIONS if not s.is_closed()]
     _OPEN_SESSIONS.append(session)
     return session

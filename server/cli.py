@@ -6,7 +6,7 @@ import signal
 import sys
 from pathlib import Path
 
-from bridge.session import DEFAULT_ENDPOINT
+from bridge.session import DEFAULT_ENDPOINT, add_zenoh_config_argument
 from model.planners.registry import add_planner_arguments
 
 VIEWERS = ("none", "spawn", "web")
@@ -17,6 +17,11 @@ def configure_serve(parser: argparse.ArgumentParser) -> None:
                         help=f"Zenoh endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT})")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", default=[],
                         help="join an existing Zenoh router network at ENDPOINT (repeatable) instead of being the router")
+    parser.add_argument("--server-id", default=None,
+                        help="this server's id on the Zenoh network (default: host-pid-random; unique per process)")
+    parser.add_argument("--idle-timeout", type=float, default=None, metavar="S",
+                        help="forget a world that holds no liveliness token after S seconds of silence (default 60)")
+    add_zenoh_config_argument(parser)
     add_planner_arguments(parser)
     _recording_args(parser)
     parser.add_argument("--reference-planner", default=None,
@@ -58,6 +63,7 @@ def _closed_loop_args(parser: argparse.ArgumentParser, default_episodes: int) ->
                         help="the world records its episodes as l5kit zarr here, perturbing the ego (training data: "
                              "use --planner expert)")
     parser.add_argument("--listen", default=None, help="server endpoint (default: a free port on 127.0.0.1)")
+    add_zenoh_config_argument(parser)
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -67,9 +73,11 @@ def _serve(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     overrides = {"planner": args.planner, "checkpoint": args.checkpoint, "connect": args.connect,
-                 "viewer": args.viewer}
+                 "viewer": args.viewer, "server_id": args.server_id, "zenoh_config": args.zenoh_config}
     if args.listen:
         overrides["listen"] = args.listen
+    if args.idle_timeout is not None:
+        overrides["idle_timeout_s"] = args.idle_timeout
     settings = ServerSettings(**overrides)
     planner = make_planner(settings.planner, settings.checkpoint)
     reference = make_planner(args.reference_planner) if args.reference_planner else None
@@ -79,10 +87,14 @@ def _serve(args: argparse.Namespace) -> int:
         signal.signal(signum, lambda *_: server.request_stop())
     with server:
         print(f"bcssn-sim server on {', '.join(settings.listen if not settings.connect else settings.connect)} "
-              f"planner={planner.name}" + (f" recording={recorder.path}" if recorder else ""), flush=True)
+              f"planner={planner.name} id={server.server_id}" + (f" recording={recorder.path}" if recorder else ""), flush=True)
         server.wait()
     if args.stats_json:
         server.stats().write(args.stats_json)
+    if server.failure is not None:
+        print(f"bcssn-sim serve: the planning loop failed ({type(server.failure).__name__}: {server.failure}); "
+              "exiting so that a supervisor can restart the server", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -43,7 +43,7 @@ def server_command(args: argparse.Namespace, endpoint: str, stats_path: Path, re
         command += ["--record", str(args.record)]
     if reference_planner:
         command += ["--reference-planner", reference_planner]
-    return cli_command(*command)
+    return cli_command(*command, *_zenoh_config(args))
 
 
 def world_command(args: argparse.Namespace, endpoint: str, metrics_path: Path) -> list[str]:
@@ -52,7 +52,11 @@ def world_command(args: argparse.Namespace, endpoint: str, metrics_path: Path) -
                "--ego-model", args.ego_model]
     if args.record_zarr:
         command += ["--record", str(args.record_zarr)]
-    return cli_command(*command)
+    return cli_command(*command, *_zenoh_config(args))
+
+
+def _zenoh_config(args: argparse.Namespace) -> list[str]:
+    return [] if args.zenoh_config is None else ["--zenoh-config", str(args.zenoh_config)]
 
 
 def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> int:

@@ -2,17 +2,24 @@
 
 Zenoh callbacks only enqueue (no Zenoh calls, no planning inside a callback); a single loop thread
 owns all world state, drains what has arrived, answers hellos/maps/episode ends, and plans every
-pending step of every world in one batch. Bad input is answered with a typed ErrorMessage on the
-world's error key (and as the query's reply); it never stops the loop.
+pending step of every world in one batch.
+
+Faults stay where they start: bad input is answered with a typed ErrorMessage on the world's error key
+(and as the query's reply) and logged as one short line; a failure while handling one event or one
+world's step is refused for that world alone. If the loop itself cannot go on, ``failure`` is set and
+``wait()`` returns, so that the process exits non-zero instead of living on deaf.
 """
 
 import logging
+import os
 import queue
+import socket
 import threading
 import time
+import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Callable
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
@@ -23,13 +30,16 @@ from pydantic import BaseModel
 from bridge.convert import road_map_from_message
 from bridge.session import open_session
 from model.planners.base import Planner
+from model.scene import RoadMap
 from server.pipeline import PlanningPipeline, StepRequest, StepResult
 from server.settings import ServerSettings
-from server.worlds import WorldRegistry
+from server.worlds import WorldRegistry, WorldState
 from unity_protocol import keys
 from unity_protocol.codec import decode, encode, peek_header
-from unity_protocol.errors import ErrorCode, ProtocolError
-from unity_protocol.messages import EpisodeEnd, ErrorMessage, MapMessage, Message, Observation, ServerInfo, WorldHello
+from unity_protocol.errors import ErrorCode, ProtocolError, bounded
+from unity_protocol.messages import (
+    MAX_INT32, EpisodeEnd, ErrorMessage, MapMessage, Message, Observation, ServerInfo, WorldHello,
+)
 
 if TYPE_CHECKING:  # rerun is imported only when a session is recorded
     from server.recording import SessionRecorder
@@ -37,14 +47,17 @@ if TYPE_CHECKING:  # rerun is imported only when a session is recorded
 
 log = logging.getLogger(__name__)
 
-CAPABILITIES = ["lockstep", "streaming", "camera-perception", "batched-planning"]
+CAPABILITIES = ["lockstep", "streaming", "camera-perception", "batched-planning", "server-scoped-keys"]
+SWEEP_INTERVAL_S = 1.0
+_EXPECTED = {"hello": WorldHello, "step": Observation, "observation": Observation, "map": MapMessage,
+             "episode": EpisodeEnd}
 
 
 @dataclass
 class _Event:
     """Something a Zenoh callback saw. ``query`` is set for requests that expect a reply."""
 
-    kind: str  # info | step | map | episode | observation | alive | gone
+    kind: str  # info | hello | step | map | episode | observation | alive | gone
     key: str
     payload: bytes | None = None
     query: Any = None
@@ -52,21 +65,52 @@ class _Event:
 
 @dataclass
 class _PendingStep:
+    """A step to plan, with everything it needs taken when it arrived: a hello or a vanished token in the
+    same batch replaces or frees the world's state, and must not change what this step is planned with."""
+
     world_id: str
     observation: Observation
     query: Any  # None for streaming observations: the action is put on the action key
+    key: str
+    state: WorldState
+    road_map: RoadMap
 
 
 class ServerStats(BaseModel):
+    server_id: str
     planner: str
     batches: int
     mean_batch_size: float
     ade_m: float
     fde_m: float
     steps_compared: int
+    steps_by_world: dict[str, int]
+    refusals_by_code: dict[str, int]
 
     def write(self, path: Path) -> None:
         path.write_text(self.model_dump_json(indent=2))
+
+
+class _RefusalLog:
+    """One short line per (world, code) per second, with a count of what it did not print: a client's errors
+    are the client's, and a flood of them must not become a flood of log."""
+
+    def __init__(self, interval_s: float = 1.0) -> None:
+        self.interval_s = interval_s
+        self._last: dict[tuple[str, str], tuple[float, int]] = {}
+
+    def __call__(self, world_id: str, error: ProtocolError, leaf: str) -> None:
+        key = (world_id, error.code.value)
+        now = time.monotonic()
+        last, suppressed = self._last.get(key, (-float("inf"), 0))
+        if now - last < self.interval_s:
+            self._last[key] = (last, suppressed + 1)
+            return
+        if len(self._last) > 10_000:  # world ids are the sender's choice: bound the table too
+            self._last.clear()
+        self._last[key] = (now, 0)
+        more = f" (+{suppressed} more like it)" if suppressed else ""
+        log.warning("refused %s from world %s: %s%s", leaf, world_id, error, more)
 
 
 class Server:
@@ -75,36 +119,58 @@ class Server:
     def __init__(self, settings: ServerSettings, planner: Planner, recorder: "SessionRecorder | None" = None,
                  reference_planner: Planner | None = None) -> None:
         self.settings = settings
+        self.server_id = settings.server_id or default_server_id()
+        keys.validate_server_id(self.server_id)
         self.planner = planner
         self.recorder = _background(recorder)
         self.pipeline = PlanningPipeline(planner, reference=reference_planner)
-        self.worlds = WorldRegistry()
+        self.worlds = WorldRegistry(idle_timeout_s=settings.idle_timeout_s)
         self.batch_sizes: list[int] = []
         self.displacements_m: list[tuple[float, float]] = []
+        self.refusals: dict[str, int] = {}
+        self.failure: BaseException | None = None
+        self._refusal_log = _RefusalLog()
         self._events: queue.Queue[_Event] = queue.Queue()
         self._stop = threading.Event()
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self._thread: threading.Thread | None = None
+        self._next_sweep_s = 0.0
 
     # lifecycle -----------------------------------------------------------------------------------
     def start(self) -> "Server":
         s = self.settings
         listen = s.listen if not s.connect or "listen" in s.model_fields_set else []
-        self._session = open_session(s.zenoh_mode, listen=listen, connect=s.connect or None)
-        session = self._session
-        queries = {keys.SERVER_INFO: "info", keys.ALL_WORLDS_STEP: "step", keys.ALL_WORLDS_MAP: "map",
-                   keys.ALL_WORLDS_EPISODE: "episode"}
-        puts = {keys.ALL_WORLDS_OBSERVATION: "observation", keys.ALL_WORLDS_MAP: "map"}
-        self._entities = [
+        self._session = open_session(s.zenoh_mode, listen=listen, connect=s.connect or None,
+                                     config_file=s.zenoh_config)
+        self._entities = self._declare(self._session)
+        self._thread = threading.Thread(target=self._loop, name="bcssn-server-loop", daemon=True)
+        self._thread.start()
+        log.info("server %s listening on %s (mode %s), planner %s, unscoped keys %s", self.server_id,
+                 listen or "-", s.zenoh_mode, self.planner.name, "served" if self.serves_unscoped else "not served")
+        return self
+
+    @property
+    def serves_unscoped(self) -> bool:
+        """The 1.0 keys (hello on server/info, world/{id}/step) belong to one server of a mesh: the router."""
+        if self.settings.serve_unscoped is not None:
+            return self.settings.serve_unscoped
+        return not self.settings.connect
+
+    def _declare(self, session: zenoh.Session) -> list[Any]:
+        queries = {keys.server_info(self.server_id): "info"}
+        puts: dict[str, str] = {}
+        for scope in [self.server_id, *([None] if self.serves_unscoped else [])]:
+            queries.update({keys.all_worlds(leaf, scope): leaf for leaf in ("hello", "map", "step", "episode")})
+            puts.update({keys.all_worlds(leaf, scope): leaf for leaf in ("map", "observation")})
+        if self.serves_unscoped:
+            queries[keys.SERVER_INFO] = "info"
+        return [
             *(session.declare_queryable(key, self._enqueue_query(kind)) for key, kind in queries.items()),
             *(session.declare_subscriber(key, self._enqueue_sample(kind)) for key, kind in puts.items()),
             session.liveliness().declare_subscriber(keys.ALL_WORLDS_ALIVE, self._on_liveliness, history=True),
+            session.liveliness().declare_token(keys.server_alive(self.server_id)),
         ]
-        self._thread = threading.Thread(target=self._loop, name="bcssn-server-loop", daemon=True)
-        self._thread.start()
-        log.info("server %s listening on %s (mode %s), planner %s", s.server_id, listen or "-", s.zenoh_mode, self.planner.name)
-        return self
 
     def stop(self) -> None:
         self._stop.set()
@@ -135,15 +201,18 @@ class Server:
         self.stop()
 
     def stats(self) -> "ServerStats":
-        """Figures only the server sees: batching, and ADE/FDE when a reference planner runs."""
+        """Figures only the server sees: batching, the worlds it served, refusals, and ADE/FDE when a reference
+        planner runs."""
         ade, fde = (np.mean(self.displacements_m, axis=0) if self.displacements_m else (float("nan"),) * 2)
-        return ServerStats(planner=self.planner.name, batches=len(self.batch_sizes),
+        return ServerStats(server_id=self.server_id, planner=self.planner.name, batches=len(self.batch_sizes),
                            mean_batch_size=float(np.mean(self.batch_sizes)) if self.batch_sizes else 0.0,
-                           ade_m=float(ade), fde_m=float(fde), steps_compared=len(self.displacements_m))
+                           ade_m=float(ade), fde_m=float(fde), steps_compared=len(self.displacements_m),
+                           steps_by_world=dict(self.worlds.served), refusals_by_code=dict(self.refusals))
 
     def info(self) -> ServerInfo:
-        return ServerInfo(server_id=self.settings.server_id, planner=self.planner.name, capabilities=CAPABILITIES,
-                          max_message_bytes=self.settings.max_message_bytes, worlds=len(self.worlds))
+        return ServerInfo(server_id=self.server_id, planner=bounded(self.planner.name, 256),
+                          capabilities=CAPABILITIES, max_message_bytes=self.settings.max_message_bytes,
+                          worlds=len(self.worlds))
 
     # Zenoh callbacks: enqueue only ----------------------------------------------------------------
     def _enqueue_query(self, kind: str) -> Callable[[zenoh.Query], None]:
@@ -162,19 +231,34 @@ class Server:
 
     # the loop --------------------------------------------------------------------------------------
     def _loop(self) -> None:
-        while not self._stop.is_set():
-            try:
-                events = [self._events.get(timeout=0.1)]
-            except queue.Empty:
-                continue
-            if self.settings.batch_window_ms > 0:
-                time.sleep(self.settings.batch_window_ms / 1e3)
-            while True:
+        try:
+            while not self._stop.is_set():
+                self._sweep()
                 try:
-                    events.append(self._events.get_nowait())
+                    events = [self._events.get(timeout=0.1)]
                 except queue.Empty:
-                    break
-            self._handle(events)
+                    continue
+                if self.settings.batch_window_ms > 0:
+                    time.sleep(self.settings.batch_window_ms / 1e3)
+                while True:
+                    try:
+                        events.append(self._events.get_nowait())
+                    except queue.Empty:
+                        break
+                self._handle(events)
+        except BaseException as exc:  # every known fault is handled per event; this is a bug in the loop itself
+            log.critical("the planning loop failed; the server stops (exit non-zero)", exc_info=True)
+            self.failure = exc
+            self._stop.set()
+
+    def _sweep(self) -> None:
+        now = time.monotonic()
+        if now < self._next_sweep_s:
+            return
+        self._next_sweep_s = now + SWEEP_INTERVAL_S
+        for world_id in self.worlds.forget_idle(now):
+            log.info("world %s sent nothing for %.0f s and holds no liveliness token; its state is freed",
+                     world_id, self.settings.idle_timeout_s)
 
     def _handle(self, events: list[_Event]) -> None:
         steps: dict[str, list[_PendingStep]] = {}
@@ -185,7 +269,7 @@ class Server:
                 self._refuse(event, exc)
                 continue
             except Exception as exc:  # a bug must not stop the other worlds; the world is told
-                log.exception("internal error on %s", event.key)
+                log.exception("internal error on %s", bounded(event.key, 160))
                 self._refuse(event, ProtocolError(ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}"))
                 continue
             if pending is not None:
@@ -201,19 +285,22 @@ class Server:
             return None
         if event.kind == "info":
             return self._on_info(event)
-        world_id = keys.world_id_of(event.key)
+        world_id = _world_id(event.key)
         message = self._decode(event.payload)
-        if getattr(message, "world_id", world_id) != world_id:
+        expected = _EXPECTED[event.kind]
+        if not isinstance(message, expected):
+            raise ProtocolError(ErrorCode.MALFORMED, f"expected {expected.__name__} on {event.kind}, got {message.kind}",
+                                field="type")
+        if message.world_id != world_id:
             raise ProtocolError(ErrorCode.INVALID, f"message for world {message.world_id!r} sent on the key of "
                                 f"{world_id!r}", field="world_id")
-        expected = {"step": Observation, "observation": Observation, "map": MapMessage, "episode": EpisodeEnd}[event.kind]
-        if not isinstance(message, expected):
-            raise ProtocolError(ErrorCode.MALFORMED, f"expected {expected.__name__} on {event.key}, got {message.kind}",
-                                field="type")
-        state = self.worlds.get(world_id)
+        if isinstance(message, WorldHello):
+            self._hello(message, event)
+            return None
+        state = self.worlds.touch(world_id)
         if state is None:
             raise ProtocolError(ErrorCode.UNKNOWN_WORLD, f"world {world_id!r} has not said hello (query "
-                                f"{keys.SERVER_INFO} with a WorldHello first)")
+                                f"{keys.hello(world_id, self.server_id)} with a WorldHello first)")
         if isinstance(message, MapMessage):
             state.start_episode(message.episode_id, road_map_from_message(message))
             if self.recorder is not None:
@@ -225,27 +312,32 @@ class Server:
                 self.recorder.log_episode_end(world_id, message, self.planner.name)
             self._ack(event)
         else:
-            if message.episode_id not in state.road_maps:
+            road_map = state.road_maps.get(message.episode_id)
+            if road_map is None:
                 raise ProtocolError(ErrorCode.NO_MAP, f"no map for episode {message.episode_id}: send the episode's "
-                                    f"MapMessage on {keys.map_(world_id)} first", field="episode_id")
-            return _PendingStep(world_id, message, event.query)
+                                    f"MapMessage on {keys.map_(world_id, self.server_id)} first", field="episode_id")
+            return _PendingStep(world_id, message, event.query, event.key, state, road_map)
         return None
 
     def _on_info(self, event: _Event) -> None:
-        if event.payload:
+        if event.payload:  # the 1.0 handshake: a hello on server/info
             hello = self._decode(event.payload)
             if not isinstance(hello, WorldHello):
                 raise ProtocolError(ErrorCode.MALFORMED, f"{keys.SERVER_INFO} takes a WorldHello payload, got {hello.kind}",
                                     field="type")
-            keys.validate_world_id(hello.world_id)
-            self.worlds.register(hello)
-            log.info("world %s (%s, %s) said hello", hello.world_id, hello.world_name, hello.mode)
-        _reply(event.query, keys.SERVER_INFO, encode(self.info()))
+            self._hello(hello, event)
+            return None
+        _reply(event.query, event.key, encode(self.info()))
         return None
+
+    def _hello(self, hello: WorldHello, event: _Event) -> None:
+        self.worlds.register(hello)
+        log.info("world %s (%s, %s) said hello", hello.world_id, bounded(hello.world_name, 64), hello.mode)
+        _reply(event.query, event.key, encode(self.info()))
 
     def _on_presence(self, event: _Event) -> None:
         world_id = keys.world_id_of(event.key)
-        if event.kind == "gone" and self.worlds.forget(world_id):
+        if self.worlds.set_alive(world_id, event.kind == "alive"):
             log.info("world %s is gone; its state is freed", world_id)
 
     def _decode(self, payload: bytes | None) -> Message:
@@ -255,20 +347,20 @@ class Server:
 
     # planning ------------------------------------------------------------------------------------
     def _plan(self, pending: list[_PendingStep]) -> None:
+        """Plan the batch at once; when that fails, each step alone, so that one world's failure stays its own."""
         if not pending:
             return
-        requests = []
-        for p in pending:
-            state = self.worlds.get(p.world_id)
-            requests.append(StepRequest(observation=p.observation, road_map=state.road_maps[p.observation.episode_id],
-                                        vehicle=state.hello.vehicle, controller_memory=state.controller_memory,
-                                        camera_tracker=state.camera_tracker if state.hello.perception == "camera" else None))
         try:
-            results = self.pipeline.plan_batch(requests)
+            results = self.pipeline.plan_batch([_request(p) for p in pending])
         except Exception as exc:
-            log.exception("planning failed for a batch of %d", len(pending))
-            for p in pending:
-                self._refuse_step(p, ProtocolError(ErrorCode.INTERNAL, f"planning failed: {type(exc).__name__}: {exc}"))
+            if len(pending) == 1:
+                log.warning("planning failed for world %s: %s", pending[0].world_id,
+                            bounded(f"{type(exc).__name__}: {exc}"))
+                self._refuse_step(pending[0], ProtocolError(ErrorCode.INTERNAL, f"planning failed: "
+                                                            f"{type(exc).__name__}: {exc}"))
+            else:
+                for p in pending:
+                    self._plan([p])
             return
         self.batch_sizes.append(len(pending))
         for p, result in zip(pending, results):
@@ -277,18 +369,18 @@ class Server:
     def _answer(self, pending: _PendingStep, result: StepResult) -> None:
         payload = encode(result.action)
         if pending.query is not None:
-            _reply(pending.query, keys.step(pending.world_id), payload)
+            _reply(pending.query, pending.key, payload)
         else:
-            self._session.put(keys.action(pending.world_id), payload)
-        state = self.worlds.get(pending.world_id)
-        if state is not None:
-            state.steps += 1
-            state.controller_memory = result.controller_memory
+            self._put(keys.action(pending.world_id), payload)
+        self.worlds.count_step(pending.world_id)
+        if self.worlds.get(pending.world_id) is pending.state:  # not re-announced or gone meanwhile
+            pending.state.steps += 1
+            pending.state.controller_memory = result.controller_memory
         if result.displacement_m is not None:
             self.displacements_m.append(result.displacement_m)
-        if self.recorder is not None and state is not None:
-            road_map = state.road_maps[pending.observation.episode_id]
-            self.recorder.log_step(pending.observation, result.action, result.raster, result.forces_n, result.scene, road_map)
+        if self.recorder is not None:
+            self.recorder.log_step(pending.observation, result.action, result.raster, result.forces_n, result.scene,
+                                   pending.road_map)
 
     # errors ----------------------------------------------------------------------------------------
     def _ack(self, event: _Event) -> None:
@@ -296,29 +388,53 @@ class Server:
             _reply(event.query, event.key, encode(self.info()))
 
     def _refuse(self, event: _Event, error: ProtocolError) -> None:
+        """Answer a refused event; never raises (it runs for input that already broke the normal path)."""
         try:
-            world_id = keys.world_id_of(event.key)
-        except ValueError:
-            world_id = _hello_world_id(event.payload)
-        self._send_error(world_id, error, event.query, event.key)
+            world_id = _world_id_or_none(event.key) or _sender_world_id(event.payload)
+            episode_id, step = _episode_and_step(event.payload)
+            self._send_error(world_id, error, event.query, event.key, episode_id, step, event.kind)
+        except Exception:
+            log.exception("could not refuse an event on %s", bounded(event.key, 160))
 
     def _refuse_step(self, pending: _PendingStep, error: ProtocolError) -> None:
-        self._send_error(pending.world_id, error, pending.query, keys.step(pending.world_id), pending.observation.step)
+        self._send_error(pending.world_id, error, pending.query, pending.key, pending.observation.episode_id,
+                         pending.observation.step, "step")
 
-    def _send_error(self, world_id: str | None, error: ProtocolError, query: Any, key: str, step: int | None = None) -> None:
-        log.warning("refused a message from world %s: %s", world_id or "?", error)
-        message = ErrorMessage(world_id=world_id or "unknown", code=error.code, message=error.message,
-                               field=error.field, step=step)
+    def _send_error(self, world_id: str | None, error: ProtocolError, query: Any, key: str, episode_id: int | None,
+                    step: int | None, leaf: str) -> None:
+        self.refusals[error.code.value] = self.refusals.get(error.code.value, 0) + 1
+        self._refusal_log(world_id or "?", error, leaf)
+        message = ErrorMessage(world_id=bounded(world_id or "unknown", 256), code=error.code, message=error.message,
+                               field=error.field, key=bounded(key, 256), episode_id=episode_id, step=step)
         payload = encode(message)
         if query is not None:
             _reply(query, key, payload)
         state = self.worlds.get(world_id) if world_id else None
         if state is not None:
             state.errors += 1
-        if world_id is not None and _valid_world_id(world_id):
-            self._session.put(keys.error(world_id), payload)
+        if world_id is not None:
+            self._put(keys.error(world_id), payload)
         if self.recorder is not None and world_id is not None:
             self.recorder.log_error(world_id, error.code, error.message)
+
+    def _put(self, key: str, payload: bytes) -> None:
+        try:
+            self._session.put(key, payload)
+        except zenoh.ZError as exc:  # the session is closing: nobody is left to tell
+            log.debug("could not put on %s: %s", key, exc)
+
+
+def default_server_id() -> str:
+    """Unique on a mesh: host, process and a random suffix, as one key chunk."""
+    host = "".join(c if c.isalnum() or c in "-_." else "-" for c in socket.gethostname())[:32] or "host"
+    return f"{host}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+
+
+def _request(pending: _PendingStep) -> StepRequest:
+    state = pending.state
+    return StepRequest(observation=pending.observation, road_map=pending.road_map, vehicle=state.hello.vehicle,
+                       controller_memory=state.controller_memory,
+                       camera_tracker=state.camera_tracker if state.hello.perception == "camera" else None)
 
 
 def _background(recorder: "SessionRecorder | None") -> "BackgroundRecorder | None":
@@ -332,20 +448,56 @@ def _background(recorder: "SessionRecorder | None") -> "BackgroundRecorder | Non
 def _reply(query: zenoh.Query, key: str, payload: bytes) -> None:
     """Reply and finalize at once: the querier's get() only ends when the query is dropped, and the
     loop would otherwise keep it alive until its next batch."""
-    query.reply(key, payload)
-    query.drop()
+    try:
+        query.reply(key, payload)
+    except zenoh.ZError as exc:  # the querier is gone, or the session is closing
+        log.debug("could not reply on %s: %s", key, exc)
+    finally:
+        query.drop()
 
 
-def _valid_world_id(world_id: str) -> bool:
+def _world_id(key: str) -> str:
+    world_id = keys.world_id_of(key)
+    try:
+        keys.validate_world_id(world_id)
+    except ValueError as exc:
+        raise ProtocolError(ErrorCode.INVALID, str(exc), field="world_id") from None
+    return world_id
+
+
+def _world_id_or_none(key: str) -> str | None:
+    try:
+        return _world_id(key)
+    except (ValueError, ProtocolError):
+        return None
+
+
+def _sender_world_id(payload: bytes | None) -> str | None:
+    """The world id of a refused message that came on a key without one (server/info), when readable and valid,
+    so that the refusal also reaches that world's error key."""
+    body = _body(payload)
+    world_id = body.get("world_id")
+    if not isinstance(world_id, str):
+        return None
     try:
         keys.validate_world_id(world_id)
     except ValueError:
-        return False
-    return True
+        return None
+    return world_id
 
 
-def _hello_world_id(payload: bytes | None) -> str | None:
-    """The world id of a refused hello, when readable, so that the refusal also reaches its error key."""
+def _episode_and_step(payload: bytes | None) -> tuple[int | None, int | None]:
+    """What lets a world match a refusal to its request, when the refused body says it and it is in range."""
+    body = _body(payload)
+
+    def count(name: str) -> int | None:
+        value = body.get(name)
+        ok = isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_INT32
+        return value if ok else None
+
+    return count("episode_id"), count("step")
+
+
+def _body(payload: bytes | None) -> dict[str, Any]:
     body = peek_header(payload).get("body")
-    world_id = body.get("world_id") if isinstance(body, dict) else None
-    return world_id if isinstance(world_id, str) else None
+    return body if isinstance(body, dict) else {}

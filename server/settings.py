@@ -23,7 +23,13 @@ class ServerSettings(BaseSettings):
     batch_window_ms: float = Field(1.0, ge=0, description="after the first request, wait this long for others to batch")
     record: Path | None = Field(None, description=".rrd path; None = no recording")
     viewer: Literal["none", "spawn", "web"] = "none"
-    server_id: str = "bcssn-sim"
+    server_id: str | None = Field(None, description="this server's id on the mesh (default: host-pid-random)")
+    zenoh_config: Path | None = Field(None, description="a Zenoh JSON5 config (TLS, user/password, ACL) that our "
+                                      "mode, endpoints and scouting settings are laid over")
+    idle_timeout_s: float = Field(60.0, gt=0, description="a world without a liveliness token is forgotten after this "
+                                  "long without a message")
+    serve_unscoped: bool | None = Field(None, description="also answer the 1.0 unscoped keys (default: when this "
+                                        "server is the router, i.e. without connect)")
 
     @property
     def zenoh_mode(self) -> str:

@@ -1,39 +1,51 @@
-"""What the server remembers about each connected world; freed when the world's liveliness token goes."""
+"""What the server remembers about each world, and the rules for when it forgets.
 
+A world is registered by its hello and forgotten when its liveliness token goes or, for a world that
+never declared a token, after ``idle_timeout_s`` without a message. A second hello for a world id is a
+re-announcement when it carries the same ``instance_id``; with another instance id it is refused while
+the first one is alive (``world_exists``).
+"""
+
+import time
 from dataclasses import dataclass, field
 
 from dynamics import ControllerMemory
 from model.scene import RoadMap
 from server.perception import CameraTracker
+from unity_protocol.errors import ErrorCode, ProtocolError
 from unity_protocol.messages import WorldHello
+
+MAPS_KEPT = 2
+"""Maps of the latest episodes a world keeps: a late step of the previous episode still finds its map."""
 
 
 @dataclass
 class WorldState:
     hello: WorldHello
-    road_maps: dict[int, RoadMap] = field(default_factory=dict)  # episode id -> map (the latest few)
+    road_maps: dict[int, RoadMap] = field(default_factory=dict)  # episode id -> map (the latest MAPS_KEPT)
     camera_tracker: CameraTracker = field(default_factory=CameraTracker)
     controller_memory: ControllerMemory = field(default_factory=ControllerMemory)
     steps: int = 0
     errors: int = 0
+    last_seen_s: float = field(default_factory=time.monotonic)
 
-    def start_episode(self, episode_id: int, road_map: RoadMap, keep: int = 2) -> None:
-        """A new map starts an episode: the controller and the tracker forget the previous one.
-
-        The maps of the last ``keep`` episodes are kept (a late step of the previous episode still finds its map).
-        """
+    def start_episode(self, episode_id: int, road_map: RoadMap) -> None:
+        """A new map starts an episode: the controller and the tracker forget the previous one."""
         self.controller_memory = ControllerMemory()
         self.camera_tracker = CameraTracker()
         self.road_maps[episode_id] = road_map
-        for old in sorted(self.road_maps)[:-keep]:
+        for old in sorted(self.road_maps)[:-MAPS_KEPT]:
             del self.road_maps[old]
 
 
 class WorldRegistry:
-    """world id -> WorldState. Only the server's loop thread touches it."""
+    """world id -> WorldState, and which worlds hold a liveliness token. Only the server's loop thread touches it."""
 
-    def __init__(self) -> None:
+    def __init__(self, idle_timeout_s: float) -> None:
+        self.idle_timeout_s = idle_timeout_s
         self._worlds: dict[str, WorldState] = {}
+        self._alive: set[str] = set()  # world ids whose liveliness token is declared now
+        self.served: dict[str, int] = {}  # every world id this server has planned for -> steps planned
 
     def __len__(self) -> int:
         return len(self._worlds)
@@ -44,14 +56,46 @@ class WorldRegistry:
     def get(self, world_id: str) -> WorldState | None:
         return self._worlds.get(world_id)
 
+    def touch(self, world_id: str) -> WorldState | None:
+        """The world's state, marked as heard from now (None if not registered)."""
+        state = self._worlds.get(world_id)
+        if state is not None:
+            state.last_seen_s = time.monotonic()
+        return state
+
     def register(self, hello: WorldHello) -> WorldState:
-        """A (re-)announced world starts afresh: its maps are sent again after a hello."""
+        """Register (or re-announce) a world; it starts afresh: its maps are sent again after a hello."""
+        current = self._worlds.get(hello.world_id)
+        if current is not None and current.hello.instance_id != hello.instance_id and self._is_live(current):
+            raise ProtocolError(ErrorCode.WORLD_EXISTS, f"world {hello.world_id!r} is held by another live session; "
+                                "pick another world id, or wait until that session is gone", field="world_id")
         state = WorldState(hello=hello)
         self._worlds[hello.world_id] = state
         return state
 
-    def forget(self, world_id: str) -> bool:
+    def set_alive(self, world_id: str, alive: bool) -> bool:
+        """Record a liveliness change; a token that goes forgets the world. True when state was freed."""
+        if alive:
+            self._alive.add(world_id)
+            return False
+        self._alive.discard(world_id)
         return self._worlds.pop(world_id, None) is not None
+
+    def forget_idle(self, now_s: float | None = None) -> list[str]:
+        """Forget the token-less worlds not heard from for ``idle_timeout_s``; returns their ids."""
+        now_s = time.monotonic() if now_s is None else now_s
+        idle = [world_id for world_id, state in self._worlds.items()
+                if world_id not in self._alive and now_s - state.last_seen_s > self.idle_timeout_s]
+        for world_id in idle:
+            del self._worlds[world_id]
+        return idle
+
+    def count_step(self, world_id: str) -> None:
+        self.served[world_id] = self.served.get(world_id, 0) + 1
 
     def ids(self) -> list[str]:
         return sorted(self._worlds)
+
+    def _is_live(self, state: WorldState) -> bool:
+        return (state.hello.world_id in self._alive
+                or time.monotonic() - state.last_seen_s <= self.idle_timeout_s)

@@ -16,8 +16,9 @@ from unity_protocol.version import check_compatible
 
 
 def frame(header: dict, tail: bytes = b"") -> bytes:
-    """Hand-built wire bytes, to test the decoder against input our encoder would never produce."""
-    text = json.dumps(header).encode()
+    """Hand-built wire bytes, to test the decoder against input our encoder would never produce
+    (an empty arrays table unless the header has one)."""
+    text = json.dumps({"arrays": [], **header} if "body" in header else header).encode()
     return struct.pack("<4sI", MAGIC, len(text)) + text + tail
 
 
@@ -53,7 +54,7 @@ def test_arrays_travel_as_raw_little_endian_bytes_not_json():
     (b"BCS", ErrorCode.MALFORMED, None),
     (b"XXXX\x02\x00\x00\x00{}", ErrorCode.MALFORMED, None),
     (struct.pack("<4sI", MAGIC, 99) + b"{}", ErrorCode.MALFORMED, None),
-    (frame({"type": "observation"}), ErrorCode.MALFORMED, "body"),
+    (frame({"type": "observation"}), ErrorCode.MALFORMED, "header"),
     (frame({"type": "teleport", "body": observation_body()}), ErrorCode.MALFORMED, "type"),
     (frame({"type": "observation", "body": observation_body(protocol_version="2.0.0")}),
      ErrorCode.VERSION_MISMATCH, "protocol_version"),
@@ -67,7 +68,7 @@ def test_arrays_travel_as_raw_little_endian_bytes_not_json():
      ErrorCode.MALFORMED, "arrays.0"),
     (frame({"type": "observation", "body": observation_body(raster={"$array": 0}),
             "arrays": [{"dtype": "float64", "shape": [1], "offset": 0, "nbytes": 8}]}, b"\x00" * 8),
-     ErrorCode.MALFORMED, "arrays.0"),
+     ErrorCode.MALFORMED, "arrays.0.dtype"),
     (frame({"type": "observation", "body": observation_body(raster={"$array": 0}),
             "arrays": [{"dtype": "float32", "shape": [2], "offset": 0, "nbytes": 8}]},
            np.array([1.0, np.inf], "<f4").tobytes()), ErrorCode.NON_FINITE, "arrays.0"),
@@ -83,11 +84,11 @@ def test_bad_input_is_a_typed_error_naming_the_field(data, code, field):
         assert caught.value.field == field
 
 
-def test_nan_ego_position_names_its_field():
+def test_a_string_nan_ego_position_is_not_coerced_and_names_its_field():
     with pytest.raises(ProtocolError) as caught:
         decode(frame({"type": "observation", "body": observation_body(ego={"x_m": "NaN", "y_m": 0, "yaw_rad": 0,
                                                                            "vx_mps": 0, "vy_mps": 0})}))
-    assert caught.value.code == ErrorCode.NON_FINITE
+    assert caught.value.code == ErrorCode.INVALID
     assert caught.value.field == "ego.x_m"
 
 

@@ -146,7 +146,7 @@ def test_server_restarted_mid_run_and_the_world_carries_on(endpoint, tmp_path):
 
 
 def raw_frame(header: dict, tail: bytes = b"") -> bytes:
-    text = json.dumps(header).encode()
+    text = json.dumps({"arrays": [], **header}).encode()
     return struct.pack("<4sI", MAGIC, len(text)) + text + tail
 
 

@@ -26,10 +26,13 @@ def wire_dtype_name(dtype: np.dtype) -> str:
 
 def _validator(dtype: np.dtype):
     def validate(value: Any) -> np.ndarray:
+        if not isinstance(value, (np.ndarray, list)):
+            raise ValueError(f"expected a {dtype.name} array, got {type(value).__name__}")
         array = np.asarray(value)
         if array.dtype != dtype:
-            if array.dtype.kind not in "fiub":
-                raise ValueError(f"expected a numeric array, got dtype {array.dtype}")
+            # within a kind (float64 -> float32) is a Python caller's convenience; across kinds is a wrong array
+            if array.dtype.kind != dtype.kind:
+                raise ValueError(f"expected a {dtype.name} array, got dtype {array.dtype}")
             array = array.astype(dtype)
         if array.dtype.kind == "f" and not np.isfinite(array).all():
             raise ValueError("array contains NaN or infinity")

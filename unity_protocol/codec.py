@@ -12,6 +12,7 @@ No base64, no pickle: a C# reader parses the JSON and slices the tail.
 """
 
 import json
+import math
 import struct
 from typing import Any
 
@@ -20,7 +21,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from unity_protocol.arrays import WIRE_DTYPES, wire_dtype_name
 from unity_protocol.errors import ErrorCode, ProtocolError
-from unity_protocol.messages import AnyMessage, Message
+from unity_protocol.messages import IGNORE_UNKNOWN_FIELDS, AnyMessage, Message
 from unity_protocol.version import check_compatible
 
 MAGIC = b"BCSN"
@@ -47,21 +48,39 @@ def encode(message: Message) -> bytes:
 
 
 def decode(data: bytes | bytearray | memoryview, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Message:
-    """Parse wire bytes into a message; every failure is a ProtocolError with a code and, when known, a field."""
+    """Parse wire bytes into a message; every failure is a ProtocolError with a code and, when known, a field.
+
+    Everything is bounded before it is trusted: the size, the JSON's nesting depth and integer lengths,
+    the arrays table (exact keys, integers, contiguous, no trailing bytes, each array referenced once).
+    """
     view = memoryview(data)
     if len(view) > max_bytes:
         raise ProtocolError(ErrorCode.OVERSIZED, f"message of {len(view)} bytes exceeds the limit of {max_bytes}")
     header, tail = _split(view)
-    body = header.get("body")
+    if set(header) != _HEADER_KEYS:
+        raise ProtocolError(ErrorCode.MALFORMED, f"header keys must be exactly {sorted(_HEADER_KEYS)}, got "
+                            f"{sorted(str(k)[:32] for k in header)[:8]}", field="header")
+    body, kind = header["body"], header["type"]
     if not isinstance(body, dict):
         raise ProtocolError(ErrorCode.MALFORMED, "header has no 'body' object", field="body")
+    if not isinstance(kind, str):
+        raise ProtocolError(ErrorCode.MALFORMED, "header 'type' is not a string", field="type")
+    if "kind" in body:
+        raise ProtocolError(ErrorCode.MALFORMED, "the message type travels once, as the header's 'type'; the body "
+                            "has a 'kind'", field="kind")
     if "protocol_version" not in body:
         raise ProtocolError(ErrorCode.INVALID, "missing protocol_version", field="protocol_version")
-    check_compatible(str(body["protocol_version"]))
-    body = _insert_arrays(body, _arrays(header.get("arrays", []), tail))
-    body["kind"] = header.get("type")  # the tag travels once, in the header
+    newer_minor = check_compatible(body["protocol_version"])
+    arrays = _arrays(header["arrays"], tail)
+    referenced: set[int] = set()
+    body = _insert_arrays(body, arrays, referenced, depth=1)
+    if len(referenced) != len(arrays):
+        unused = sorted(set(range(len(arrays))) - referenced)
+        raise ProtocolError(ErrorCode.MALFORMED, f"arrays {unused[:8]} are in the table but not referenced",
+                            field="arrays")
+    body["kind"] = kind
     try:
-        return _ADAPTER.validate_python(body)
+        return _ADAPTER.validate_python(body, context={IGNORE_UNKNOWN_FIELDS: newer_minor})
     except ValidationError as exc:
         raise _from_validation_error(exc) from None
 
@@ -75,21 +94,35 @@ def peek_header(data: bytes | bytearray | memoryview | None) -> dict[str, Any]:
         return {}
 
 
+MAX_JSON_DEPTH = 32
+MAX_ARRAYS = 64
+MAX_ARRAY_DIMS = 4
+MAX_INTEGER_DIGITS = 24  # int64 has 19; Python's own limit (4,300) is far past anything a message holds
+_HEADER_KEYS = {"type", "body", "arrays"}
+_ARRAY_KEYS = {"dtype", "shape", "offset", "nbytes"}
+
+
 def _split(view: memoryview) -> tuple[dict[str, Any], memoryview]:
     if len(view) < PREAMBLE.size:
         raise ProtocolError(ErrorCode.MALFORMED, f"message of {len(view)} bytes is shorter than the preamble")
     magic, header_len = PREAMBLE.unpack_from(view)
     if magic != MAGIC:
-        raise ProtocolError(ErrorCode.MALFORMED, f"bad magic {bytes(magic)!r}, expected {MAGIC!r}")
+        raise ProtocolError(ErrorCode.MALFORMED, f"bad magic {bytes(magic)[:4]!r}, expected {MAGIC!r}")
     end = PREAMBLE.size + header_len
     if end > len(view):
         raise ProtocolError(ErrorCode.MALFORMED, f"header length {header_len} runs past the message end")
     try:
-        header = json.loads(bytes(view[PREAMBLE.size:end]).decode("utf-8"), parse_constant=_refuse_constant)
+        header = json.loads(bytes(view[PREAMBLE.size:end]).decode("utf-8"), parse_constant=_refuse_constant,
+                            parse_int=_bounded_int)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ProtocolError(ErrorCode.MALFORMED, f"header is not JSON: {exc}") from None
     except _NonFinite as exc:
         raise ProtocolError(ErrorCode.NON_FINITE, f"header contains {exc}") from None
+    except _TooLong as exc:
+        raise ProtocolError(ErrorCode.INVALID, f"header holds an integer of {exc} digits (at most "
+                            f"{MAX_INTEGER_DIGITS})") from None
+    except RecursionError:
+        raise ProtocolError(ErrorCode.MALFORMED, f"header is nested deeper than {MAX_JSON_DEPTH} levels") from None
     if not isinstance(header, dict):
         raise ProtocolError(ErrorCode.MALFORMED, "header is not a JSON object")
     return header, view[end:]
@@ -99,31 +132,69 @@ class _NonFinite(ValueError):
     pass
 
 
+class _TooLong(ValueError):
+    pass
+
+
 def _refuse_constant(name: str) -> float:
     raise _NonFinite(name)
 
 
+def _bounded_int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_INTEGER_DIGITS:
+        raise _TooLong(len(text))
+    return int(text)
+
+
+def _strict_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def _arrays(table: Any, tail: memoryview) -> list[np.ndarray]:
+    """The arrays of the table: exact entries, laid out back to back from offset 0 to the end of the message."""
     if not isinstance(table, list):
         raise ProtocolError(ErrorCode.MALFORMED, "'arrays' is not a list", field="arrays")
-    arrays = []
+    if len(table) > MAX_ARRAYS:
+        raise ProtocolError(ErrorCode.MALFORMED, f"{len(table)} arrays; at most {MAX_ARRAYS}", field="arrays")
+    arrays, end = [], 0
     for i, entry in enumerate(table):
-        try:
-            dtype = WIRE_DTYPES[entry["dtype"]]
-            shape = tuple(int(s) for s in entry["shape"])
-            offset, nbytes = int(entry["offset"]), int(entry["nbytes"])
-        except (KeyError, TypeError, ValueError):
-            raise ProtocolError(ErrorCode.MALFORMED, f"array entry {i} needs dtype (one of {sorted(WIRE_DTYPES)}), "
-                                "shape, offset, nbytes", field=f"arrays.{i}") from None
-        expected = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-        if min(shape, default=0) < 0 or nbytes != expected or offset < 0 or offset + nbytes > len(tail):
-            raise ProtocolError(ErrorCode.MALFORMED, f"array {i}: shape {shape} {entry['dtype']} needs {expected} bytes "
-                                f"at offset {offset}; declared {nbytes}, tail has {len(tail)}", field=f"arrays.{i}")
+        dtype, shape = _array_entry(i, entry)
+        expected = math.prod(shape) * dtype.itemsize
+        offset, nbytes = entry["offset"], entry["nbytes"]
+        if nbytes != expected or offset != end or offset + nbytes > len(tail):
+            raise ProtocolError(ErrorCode.MALFORMED, f"array {i}: shape {list(shape)} {entry['dtype']} needs "
+                                f"{expected} bytes at offset {end}; declared {nbytes} at {offset}, tail has "
+                                f"{len(tail)}", field=f"arrays.{i}")
         array = np.frombuffer(tail[offset:offset + nbytes], dtype=dtype).reshape(shape)
         if dtype.kind == "f" and not np.isfinite(array).all():
             raise ProtocolError(ErrorCode.NON_FINITE, f"array {i} contains NaN or infinity", field=f"arrays.{i}")
         arrays.append(array)
+        end = offset + nbytes
+    if end != len(tail):
+        raise ProtocolError(ErrorCode.MALFORMED, f"{len(tail) - end} bytes after the last array", field="arrays")
     return arrays
+
+
+def _array_entry(i: int, entry: Any) -> tuple[np.dtype, tuple[int, ...]]:
+    if not isinstance(entry, dict) or set(entry) != _ARRAY_KEYS:
+        raise ProtocolError(ErrorCode.MALFORMED, f"array entry {i} must have exactly the keys {sorted(_ARRAY_KEYS)}",
+                            field=f"arrays.{i}")
+    dtype = WIRE_DTYPES.get(entry["dtype"]) if isinstance(entry["dtype"], str) else None
+    shape = entry["shape"]
+    if dtype is None:
+        raise ProtocolError(ErrorCode.MALFORMED, f"array entry {i}: dtype must be one of {sorted(WIRE_DTYPES)}",
+                            field=f"arrays.{i}.dtype")
+    if (not isinstance(shape, list) or len(shape) > MAX_ARRAY_DIMS
+            or not all(_strict_int(s) and 0 <= s <= MAX_ARRAY_EXTENT for s in shape)):
+        raise ProtocolError(ErrorCode.MALFORMED, f"array entry {i}: shape must be a list of at most {MAX_ARRAY_DIMS} "
+                            f"integers in 0..{MAX_ARRAY_EXTENT}", field=f"arrays.{i}.shape")
+    if not (_strict_int(entry["offset"]) and _strict_int(entry["nbytes"])):
+        raise ProtocolError(ErrorCode.MALFORMED, f"array entry {i}: offset and nbytes must be integers",
+                            field=f"arrays.{i}")
+    return dtype, tuple(shape)
+
+
+MAX_ARRAY_EXTENT = 2**31 - 1
 
 
 def _extract_arrays(value: Any, blobs: list[np.ndarray]) -> Any:
@@ -137,16 +208,21 @@ def _extract_arrays(value: Any, blobs: list[np.ndarray]) -> Any:
     return value
 
 
-def _insert_arrays(value: Any, arrays: list[np.ndarray]) -> Any:
+def _insert_arrays(value: Any, arrays: list[np.ndarray], referenced: set[int], depth: int) -> Any:
+    """``value`` with each ``{"$array": i}`` replaced by array i; bounds the nesting depth on the way."""
+    if depth > MAX_JSON_DEPTH:
+        raise ProtocolError(ErrorCode.MALFORMED, f"header is nested deeper than {MAX_JSON_DEPTH} levels")
     if isinstance(value, dict):
-        if set(value) == {"$array"}:
+        if "$array" in value:
             index = value["$array"]
-            if not isinstance(index, int) or not 0 <= index < len(arrays):
-                raise ProtocolError(ErrorCode.MALFORMED, f"array reference {index!r} is not in the arrays table")
+            if len(value) != 1 or not _strict_int(index) or not 0 <= index < len(arrays) or index in referenced:
+                raise ProtocolError(ErrorCode.MALFORMED, f"array reference {str(index)[:20]} is not an unused index "
+                                    "into the arrays table", field="arrays")
+            referenced.add(index)
             return arrays[index]
-        return {k: _insert_arrays(v, arrays) for k, v in value.items()}
+        return {k: _insert_arrays(v, arrays, referenced, depth + 1) for k, v in value.items()}
     if isinstance(value, list):
-        return [_insert_arrays(v, arrays) for v in value]
+        return [_insert_arrays(v, arrays, referenced, depth + 1) for v in value]
     return value
 
 
@@ -157,13 +233,13 @@ def _json_default(value: Any) -> Any:
 
 
 def _from_validation_error(exc: ValidationError) -> ProtocolError:
-    first = exc.errors()[0]
+    first = exc.errors(include_url=False, include_input=False)[0]
     field = ".".join(str(p) for p in first["loc"] if not (isinstance(p, str) and p in _UNION_TAGS))
     text = first["msg"]
     finite = first["type"] == "finite_number" or "NaN or infinity" in text
     if first["type"] == "union_tag_invalid":
         return ProtocolError(ErrorCode.MALFORMED, f"unknown message type: {text}", field="type")
-    return ProtocolError(ErrorCode.NON_FINITE if finite else ErrorCode.INVALID, f"{text} ({len(exc.errors())} error(s))",
+    return ProtocolError(ErrorCode.NON_FINITE if finite else ErrorCode.INVALID, f"{text} ({exc.error_count()} error(s))",
                          field=field or None)
 
 

@@ -13,14 +13,24 @@ class ErrorCode(str, Enum):
     NON_FINITE = "non_finite"  # NaN or infinity in a numeric field or array
     UNKNOWN_WORLD = "unknown_world"  # observation before hello, or world id mismatch with the key
     NO_MAP = "no_map"  # the planner needs a map and none was sent for this episode
+    WORLD_EXISTS = "world_exists"  # another live session already holds this world id
     INTERNAL = "internal"  # the server failed; the world may retry
+
+
+MAX_ERROR_TEXT = 300
+"""Characters of an error message kept: refusals quote what they refuse, and that text is the sender's."""
+
+
+def bounded(text: str, limit: int = MAX_ERROR_TEXT) -> str:
+    """``text`` cut to ``limit`` characters (with a mark), so untrusted input is never echoed unbounded."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 class ProtocolError(Exception):
     """A refused message. ``field`` is a dotted path into the message when one field is to blame."""
 
     def __init__(self, code: ErrorCode, message: str, field: str | None = None) -> None:
-        super().__init__(f"{code.value}: {message}" + (f" (field {field})" if field else ""))
         self.code = code
-        self.message = message
-        self.field = field
+        self.message = bounded(message)
+        self.field = None if field is None else bounded(field, 120)
+        super().__init__(f"{code.value}: {self.message}" + (f" (field {self.field})" if self.field else ""))

@@ -2,6 +2,7 @@
 
 The Python tests and the C# tests (``unity/Tests``) both check these files, so the two codecs
 cannot drift apart. Values are chosen to have one obvious decimal spelling in every JSON writer.
+The vectors are a 1.0.0 sender's bytes: every later 1.x receiver must read them unchanged.
 Regenerate with ``bcssn-sim protocol golden`` only when the contract changes on purpose.
 """
 
@@ -23,8 +24,16 @@ def _waypoints(scale: float) -> list[Waypoint]:
     return [Waypoint(x_m=scale * (i + 1), y_m=0.25 * i, yaw_rad=0.0625 * i) for i in range(12)]
 
 
+GOLDEN_VERSION = "1.0.0"
+
+
 def golden_messages() -> dict[str, Message]:
     """name -> message; the file ``golden/{name}.bin`` holds ``encode(message)``."""
+    return {name: message.model_copy(update={"protocol_version": GOLDEN_VERSION})
+            for name, message in _messages().items()}
+
+
+def _messages() -> dict[str, Message]:
     raster = (np.arange(224 * 224 * 5, dtype=np.float32).reshape(224, 224, 5) % 4) / 4
     image = (np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3))
     return {

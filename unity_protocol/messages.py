@@ -3,38 +3,87 @@ _s seconds, _mps metres per second, _n newtons, _kg kilograms, _px pixels.
 
 Frames: "world" = the planner's world frame (right-handed, x forward at the origin, y left, z up);
 "ego" = the same axes attached to the ego's rear-axle-free centre (x along its heading).
+
+Every number has a bound (what a sane world can send), and nothing is coerced: ``true`` or ``"1.0"``
+where a number belongs is refused, as is a field the schema does not know (see ``WireModel``).
 """
 
 from enum import Enum
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import (
+    AfterValidator, BaseModel, ConfigDict, Field, Strict, StringConstraints, ValidationInfo, field_validator,
+    model_validator,
+)
 
 from unity_protocol.arrays import Float32Array, UInt8Array
 from unity_protocol.errors import ErrorCode
-from unity_protocol.version import PROTOCOL_VERSION
+from unity_protocol.keys import validate_world_id
+from unity_protocol.version import PROTOCOL_VERSION, VERSION_PATTERN
 
 TRAJECTORY_STEPS = 12
 TRAJECTORY_DT_S = 0.1
 RASTER_SHAPE = (224, 224, 5)
 
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-Metres = FiniteFloat
-Point2 = tuple[FiniteFloat, FiniteFloat]
-Point3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+MAX_COORDINATE_M = 1e6  # 1000 km from the world origin: beyond that float32 rasters and float64 poses lose metres
+MAX_SPEED_MPS = 200.0
+MAX_ANGLE_RAD = 1e3  # yaw is not wrapped on the wire, but 160 turns is no heading
+MAX_RATE_RADPS = 100.0
+MAX_INT32 = 2**31 - 1  # steps, episode ids, track ids: what C#'s int holds
+MAX_SIM_TIME_S = 1e7
+MAX_TEXT = 256
+MAX_POLYLINE_POINTS = 10_000
+MAX_MAP_ELEMENTS = 10_000
+
+
+def _bounded(low: float, high: float) -> Any:
+    return Annotated[float, Strict(), Field(ge=low, le=high, allow_inf_nan=False)]
+
+
+FiniteFloat = Annotated[float, Strict(), Field(allow_inf_nan=False, ge=-1e9, le=1e9)]
+Metres = _bounded(-MAX_COORDINATE_M, MAX_COORDINATE_M)
+Speed = _bounded(-MAX_SPEED_MPS, MAX_SPEED_MPS)
+Angle = _bounded(-MAX_ANGLE_RAD, MAX_ANGLE_RAD)
+Rate = _bounded(-MAX_RATE_RADPS, MAX_RATE_RADPS)
+Count = Annotated[int, Field(ge=0, le=MAX_INT32)]
+Seed = Annotated[int, Field(ge=-(2**63), le=2**63 - 1)]
+Text = Annotated[str, StringConstraints(max_length=MAX_TEXT)]
+Name = Annotated[str, StringConstraints(min_length=1, max_length=64)]
+WorldId = Annotated[str, AfterValidator(lambda value: validate_world_id(value) or value)]
+Version = Annotated[str, StringConstraints(pattern=VERSION_PATTERN)]
+# JSON has no tuples and no enums: these two containers take JSON's list and string, their contents stay strict
+Point2 = Annotated[tuple[Metres, Metres], Strict(False)]
+Point3 = Annotated[tuple[FiniteFloat, FiniteFloat, FiniteFloat], Strict(False)]
+
+
+def _lax(enum: type[Enum]) -> Any:
+    return Annotated[enum, Strict(False)]
+
+
+IGNORE_UNKNOWN_FIELDS = "ignore_unknown_fields"
+"""Validation-context flag the codec sets for a sender of a newer minor version, whose optional fields we cannot know."""
 
 
 class WireModel(BaseModel):
-    """Common settings: unknown fields are refused (a typo must not pass silently), NaN/inf refused."""
+    """Common settings: strict types (no coercion), NaN/inf refused, and unknown fields refused (a typo must not
+    pass silently) unless the sender speaks a newer minor version (see ``unity_protocol.version``)."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, arbitrary_types_allowed=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _drop_unknown_fields_of_newer_minor(cls, data: Any, info: ValidationInfo) -> Any:
+        if isinstance(data, dict) and info.context and info.context.get(IGNORE_UNKNOWN_FIELDS):
+            return {key: value for key, value in data.items() if key in cls.model_fields}
+        return data
 
 
 class Message(WireModel):
-    """A top-level message: carries its type tag and the sender's protocol version."""
+    """A top-level message: carries its type tag and the sender's protocol version (required on the wire;
+    defaults to ours when a message is built in Python)."""
 
-    protocol_version: str = PROTOCOL_VERSION
+    protocol_version: Version = PROTOCOL_VERSION
 
 
 class AgentLabel(str, Enum):
@@ -56,27 +105,27 @@ class CollisionType(str, Enum):
 class VehicleParams(WireModel):
     """Physical parameters of a vehicle, announced by the world; the controller and the dynamic model use them."""
 
-    mass_kg: FiniteFloat = Field(1500.0, gt=0)
-    length_m: FiniteFloat = Field(4.5, gt=0)
-    width_m: FiniteFloat = Field(1.9, gt=0)
-    wheelbase_m: FiniteFloat = Field(2.8, gt=0)
-    cg_to_rear_axle_m: FiniteFloat = Field(1.4, ge=0, description="centre of gravity to rear axle")
-    drag_coefficient: FiniteFloat = Field(0.30, ge=0, description="aerodynamic Cd, dimensionless")
-    frontal_area_m2: FiniteFloat = Field(2.2, ge=0)
-    rolling_resistance: FiniteFloat = Field(0.012, ge=0, description="mu_r, dimensionless")
-    tyre_friction: FiniteFloat = Field(0.9, gt=0, description="peak tyre-road friction mu")
-    max_steer_rad: FiniteFloat = Field(0.6, gt=0)
-    max_steer_rate_radps: FiniteFloat = Field(1.2, gt=0)
-    max_drive_force_n: FiniteFloat = Field(6000.0, ge=0)
-    max_brake_force_n: FiniteFloat = Field(13000.0, ge=0)
-    air_density_kgpm3: FiniteFloat = Field(1.225, gt=0)
+    mass_kg: FiniteFloat = Field(1500.0, gt=0, le=1e5)
+    length_m: FiniteFloat = Field(4.5, gt=0, le=50)
+    width_m: FiniteFloat = Field(1.9, gt=0, le=10)
+    wheelbase_m: FiniteFloat = Field(2.8, gt=0, le=30)
+    cg_to_rear_axle_m: FiniteFloat = Field(1.4, ge=0, le=30, description="centre of gravity to rear axle")
+    drag_coefficient: FiniteFloat = Field(0.30, ge=0, le=10, description="aerodynamic Cd, dimensionless")
+    frontal_area_m2: FiniteFloat = Field(2.2, ge=0, le=100)
+    rolling_resistance: FiniteFloat = Field(0.012, ge=0, le=1, description="mu_r, dimensionless")
+    tyre_friction: FiniteFloat = Field(0.9, gt=0, le=5, description="peak tyre-road friction mu")
+    max_steer_rad: FiniteFloat = Field(0.6, gt=0, le=1.5)
+    max_steer_rate_radps: FiniteFloat = Field(1.2, gt=0, le=MAX_RATE_RADPS)
+    max_drive_force_n: FiniteFloat = Field(6000.0, ge=0, le=1e7)
+    max_brake_force_n: FiniteFloat = Field(13000.0, ge=0, le=1e7)
+    air_density_kgpm3: FiniteFloat = Field(1.225, gt=0, le=10)
 
 
 class Environment(WireModel):
     """Conditions at the ego this step: wind (world frame) and road grade (positive uphill)."""
 
-    wind_x_mps: FiniteFloat = 0.0
-    wind_y_mps: FiniteFloat = 0.0
+    wind_x_mps: Speed = 0.0
+    wind_y_mps: Speed = 0.0
     road_grade_rad: FiniteFloat = Field(0.0, ge=-0.5, le=0.5)
 
 
@@ -86,45 +135,45 @@ class EgoState(WireModel):
     x_m: Metres
     y_m: Metres
     z_m: Metres = 0.0
-    yaw_rad: FiniteFloat
-    vx_mps: FiniteFloat = Field(description="velocity, world frame x")
-    vy_mps: FiniteFloat = Field(description="velocity, world frame y")
-    yaw_rate_radps: FiniteFloat = 0.0
-    steering_rad: FiniteFloat = 0.0
-    length_m: FiniteFloat = Field(4.5, gt=0)
-    width_m: FiniteFloat = Field(1.9, gt=0)
+    yaw_rad: Angle
+    vx_mps: Speed = Field(description="velocity, world frame x")
+    vy_mps: Speed = Field(description="velocity, world frame y")
+    yaw_rate_radps: Rate = 0.0
+    steering_rad: Angle = 0.0
+    length_m: FiniteFloat = Field(4.5, gt=0, le=50)
+    width_m: FiniteFloat = Field(1.9, gt=0, le=10)
 
 
 class AgentBox(WireModel):
     """Another road user as an oriented box in the world frame."""
 
-    track_id: int = Field(ge=0)
+    track_id: Count
     x_m: Metres
     y_m: Metres
-    yaw_rad: FiniteFloat
-    length_m: FiniteFloat = Field(gt=0)
-    width_m: FiniteFloat = Field(gt=0)
-    vx_mps: FiniteFloat = 0.0
-    vy_mps: FiniteFloat = 0.0
-    label: AgentLabel = AgentLabel.CAR
+    yaw_rad: Angle
+    length_m: FiniteFloat = Field(gt=0, le=50)
+    width_m: FiniteFloat = Field(gt=0, le=10)
+    vx_mps: Speed = 0.0
+    vy_mps: Speed = 0.0
+    label: _lax(AgentLabel) = AgentLabel.CAR
 
 
 class CameraIntrinsics(WireModel):
     """Pinhole intrinsics in pixels, OpenCV convention (x right, y down, z forward), distortion k1 k2 p1 p2 k3."""
 
-    fx_px: FiniteFloat = Field(gt=0)
-    fy_px: FiniteFloat = Field(gt=0)
-    cx_px: FiniteFloat
-    cy_px: FiniteFloat
-    width_px: int = Field(gt=0)
-    height_px: int = Field(gt=0)
+    fx_px: FiniteFloat = Field(gt=0, le=1e6)
+    fy_px: FiniteFloat = Field(gt=0, le=1e6)
+    cx_px: FiniteFloat = Field(ge=-1e6, le=1e6)
+    cy_px: FiniteFloat = Field(ge=-1e6, le=1e6)
+    width_px: int = Field(gt=0, le=16384)
+    height_px: int = Field(gt=0, le=16384)
     distortion: list[FiniteFloat] = Field(default_factory=lambda: [0.0] * 5, max_length=8)
 
 
 class CameraPose(WireModel):
     """Extrinsics as the BCSSN paper writes them: X_world = R X_camera + T (world = planner world frame)."""
 
-    rotation: tuple[Point3, Point3, Point3] = Field(description="R, 3x3 row-major, camera -> world")
+    rotation: Annotated[tuple[Point3, Point3, Point3], Strict(False)] = Field(description="R, 3x3 row-major, camera -> world")
     translation_m: Point3 = Field(description="T, camera centre in world")
 
 
@@ -132,127 +181,145 @@ class PixelDetection(WireModel):
     """A detected road user in a camera image: its class and the pixel of its ground-contact point,
     defined as the point on the ground (z = 0) under the centre of its box."""
 
-    u_px: FiniteFloat
-    v_px: FiniteFloat
-    label: AgentLabel = AgentLabel.CAR
-    track_id: int = Field(0, ge=0)
-    length_m: FiniteFloat = Field(4.5, gt=0)
-    width_m: FiniteFloat = Field(1.9, gt=0)
-    yaw_rad: FiniteFloat = Field(0.0, description="heading estimate in the world frame")
+    u_px: FiniteFloat = Field(ge=-1e6, le=1e6)
+    v_px: FiniteFloat = Field(ge=-1e6, le=1e6)
+    label: _lax(AgentLabel) = AgentLabel.CAR
+    track_id: Count = 0
+    length_m: FiniteFloat = Field(4.5, gt=0, le=50)
+    width_m: FiniteFloat = Field(1.9, gt=0, le=10)
+    yaw_rad: Angle = Field(0.0, description="heading estimate in the world frame")
     score: FiniteFloat = Field(1.0, ge=0, le=1)
 
 
 class CameraFrame(WireModel):
     """One camera's view this step: calibration, pose, optional image, detections."""
 
-    camera_id: str = "front"
+    camera_id: Name = "front"
     intrinsics: CameraIntrinsics
     pose: CameraPose
-    image: UInt8Array | None = Field(None, description="H x W x 3 RGB, uint8")
-    detections: list[PixelDetection] = Field(default_factory=list)
+    image: UInt8Array | None = Field(None, description="H x W x 3 RGB, uint8, any resolution (recorded, not planned on)")
+    detections: list[PixelDetection] = Field(default_factory=list, max_length=512)
+
+    @field_validator("image")
+    @classmethod
+    def _image_is_rgb(cls, image: np.ndarray | None) -> np.ndarray | None:
+        # any resolution: the image is recorded for people to look at; detections are in the intrinsics' pixel grid
+        if image is not None and (image.ndim != 3 or image.shape[2] != 3 or 0 in image.shape):
+            raise ValueError(f"image must be H x W x 3 RGB, got shape {tuple(image.shape)}")
+        return image
 
 
 class CollisionEvent(WireModel):
     """A collision the world detected (first contact with that agent in this episode)."""
 
-    track_id: int = Field(ge=0)
-    type: CollisionType
-    sim_time_s: FiniteFloat
+    track_id: Count
+    type: _lax(CollisionType)
+    sim_time_s: FiniteFloat = Field(ge=0, le=MAX_SIM_TIME_S)
 
 
 class Observation(Message):
     """World -> server, one step. Agents are privileged ground truth unless the server plans on the camera."""
 
     kind: Literal["observation"] = "observation"
-    world_id: str
-    episode_id: int = Field(ge=0)
-    step: int = Field(ge=0)
-    sim_time_s: FiniteFloat = Field(ge=0)
+    world_id: WorldId
+    episode_id: Count
+    step: Count
+    sim_time_s: FiniteFloat = Field(ge=0, le=MAX_SIM_TIME_S)
     ego: EgoState
     agents: list[AgentBox] = Field(default_factory=list, max_length=512)
     environment: Environment = Field(default_factory=Environment)
     raster: Float32Array | None = Field(None, description="optional pre-rendered 224 x 224 x 5 raster in [0, 1]")
     camera: CameraFrame | None = None
-    collisions: list[CollisionEvent] = Field(default_factory=list, description="collisions that began this step")
+    collisions: list[CollisionEvent] = Field(default_factory=list, max_length=512,
+                                             description="collisions that began this step")
 
     @field_validator("raster")
     @classmethod
     def _raster_shape(cls, raster: np.ndarray | None) -> np.ndarray | None:
-        if raster is not None and tuple(raster.shape) != RASTER_SHAPE:
+        if raster is None:
+            return None
+        if tuple(raster.shape) != RASTER_SHAPE:
             raise ValueError(f"raster must have shape {RASTER_SHAPE}, got {tuple(raster.shape)}")
+        if raster.min() < 0.0 or raster.max() > 1.0:
+            raise ValueError("raster values must lie in [0, 1]")
         return raster
 
 
 class Lane(WireModel):
     """A lane: centreline and boundaries as polylines (world frame), and the lanes it leads to."""
 
-    lane_id: str
-    centerline: list[Point2] = Field(min_length=2)
-    left_boundary: list[Point2] = Field(min_length=2)
-    right_boundary: list[Point2] = Field(min_length=2)
-    successors: list[str] = Field(default_factory=list)
-    speed_limit_mps: FiniteFloat = Field(13.9, gt=0)
+    lane_id: Name
+    centerline: list[Point2] = Field(min_length=2, max_length=MAX_POLYLINE_POINTS)
+    left_boundary: list[Point2] = Field(min_length=2, max_length=MAX_POLYLINE_POINTS)
+    right_boundary: list[Point2] = Field(min_length=2, max_length=MAX_POLYLINE_POINTS)
+    successors: list[Name] = Field(default_factory=list, max_length=64)
+    speed_limit_mps: FiniteFloat = Field(13.9, gt=0, le=MAX_SPEED_MPS)
 
 
 class MapMessage(Message):
     """World -> server: the road map of an episode, sent once per episode (or when the server asks)."""
 
     kind: Literal["map"] = "map"
-    world_id: str
-    episode_id: int = Field(ge=0)
-    lanes: list[Lane] = Field(default_factory=list)
-    crosswalks: list[list[Point2]] = Field(default_factory=list, description="polygons, world frame")
-    route: list[str] = Field(default_factory=list, description="lane ids the ego is meant to follow, in order")
-    scenario: str | None = Field(None, description="the episode's scenario name, when the world has one (for recordings)")
-    seed: int | None = Field(None, description="the episode's random seed, when the world has one")
+    world_id: WorldId
+    episode_id: Count
+    lanes: list[Lane] = Field(default_factory=list, max_length=MAX_MAP_ELEMENTS)
+    crosswalks: list[Annotated[list[Point2], Field(max_length=MAX_POLYLINE_POINTS)]] = Field(
+        default_factory=list, max_length=MAX_MAP_ELEMENTS, description="polygons, world frame")
+    route: list[Name] = Field(default_factory=list, max_length=MAX_MAP_ELEMENTS,
+                              description="lane ids the ego is meant to follow, in order")
+    scenario: Text | None = Field(None, description="the episode's scenario name, when the world has one (for recordings)")
+    seed: Seed | None = Field(None, description="the episode's random seed, when the world has one")
 
 
 class WorldHello(Message):
     """World -> server: who the world is, how it steps, and the ego vehicle it drives."""
 
     kind: Literal["hello"] = "hello"
-    world_id: str
-    world_name: str = "unnamed"
+    world_id: WorldId
+    world_name: Text = "unnamed"
     mode: Literal["lockstep", "streaming"] = "lockstep"
     vehicle: VehicleParams = Field(default_factory=VehicleParams)
     perception: Literal["privileged", "camera"] = Field(
         "privileged", description="camera: the server plans on the camera's pixel detections"
     )
+    instance_id: Name | None = Field(
+        None, description="random per connection (since 1.1): a hello with the same instance id re-announces the "
+        "world; another instance id while the first one's liveliness token is held is refused (world_exists)")
 
 
 class ServerInfo(Message):
     """Server -> world: the answer to ``server/info``."""
 
     kind: Literal["server_info"] = "server_info"
-    server_id: str
-    planner: str
-    capabilities: list[str] = Field(default_factory=list)
-    max_message_bytes: int = Field(gt=0)
-    worlds: int = Field(0, ge=0, description="worlds connected now")
+    server_id: WorldId
+    planner: Text
+    capabilities: list[Name] = Field(default_factory=list, max_length=64)
+    max_message_bytes: int = Field(gt=0, le=2**31)
+    worlds: Count = Field(0, description="worlds this server serves now (its load)")
 
 
 class Waypoint(WireModel):
     x_m: Metres
     y_m: Metres
-    yaw_rad: FiniteFloat
+    yaw_rad: Angle
 
 
 class Controls(WireModel):
     """Actuation for the world's vehicle. Forces at the contact patch; steering at the front wheels (left +)."""
 
-    drive_force_n: FiniteFloat = Field(ge=0)
-    brake_force_n: FiniteFloat = Field(ge=0)
-    steering_rad: FiniteFloat
+    drive_force_n: FiniteFloat = Field(ge=0, le=1e7)
+    brake_force_n: FiniteFloat = Field(ge=0, le=1e7)
+    steering_rad: Angle
 
 
 class Action(Message):
     """Server -> world: the planned trajectory (12 waypoints, 0.1 s apart) and the controls to follow it."""
 
     kind: Literal["action"] = "action"
-    world_id: str
-    episode_id: int = Field(ge=0)
-    step: int = Field(ge=0)
-    dt_s: FiniteFloat = TRAJECTORY_DT_S
+    world_id: WorldId
+    episode_id: Count
+    step: Count
+    dt_s: FiniteFloat = Field(TRAJECTORY_DT_S, gt=0, le=10)
     trajectory_ego: list[Waypoint] = Field(min_length=TRAJECTORY_STEPS, max_length=TRAJECTORY_STEPS)
     trajectory_world: list[Waypoint] = Field(min_length=TRAJECTORY_STEPS, max_length=TRAJECTORY_STEPS)
     controls: Controls
@@ -263,24 +330,26 @@ class EpisodeEnd(Message):
     """World -> server: an episode finished; the world's own metrics for it."""
 
     kind: Literal["episode_end"] = "episode_end"
-    world_id: str
-    episode_id: int = Field(ge=0)
-    scenario: str
-    seed: int
-    steps: int = Field(ge=0)
-    miles: FiniteFloat = Field(ge=0)
-    collisions: dict[CollisionType, int] = Field(default_factory=dict)
+    world_id: WorldId
+    episode_id: Count
+    scenario: Text
+    seed: Seed
+    steps: Count
+    miles: FiniteFloat = Field(ge=0, le=1e6)
+    collisions: dict[_lax(CollisionType), Count] = Field(default_factory=dict)
 
 
 class ErrorMessage(Message):
     """Server -> world: a refused message, what was wrong and where."""
 
     kind: Literal["error"] = "error"
-    world_id: str
-    code: ErrorCode
-    message: str
-    field: str | None = None
-    step: int | None = None
+    world_id: str = Field(max_length=MAX_TEXT, description="the refused world's id, or 'unknown' when unreadable")
+    code: _lax(ErrorCode)
+    message: Annotated[str, StringConstraints(max_length=1024)]
+    field: Text | None = None
+    key: Text | None = Field(None, description="the key expression the refused message came on (since 1.1)")
+    episode_id: Count | None = Field(None, description="the refused message's episode, when readable (since 1.1)")
+    step: Count | None = Field(None, description="the refused message's step, when readable")
 
 
 AnyMessage = Annotated[

@@ -14,9 +14,14 @@ SCHEMA_PATH = Path(__file__).parent / "schema" / "messages.schema.json"
 def message_schema() -> dict:
     """One schema with every message under ``$defs`` and a discriminated union at the top."""
     schema = TypeAdapter(AnyMessage).json_schema(mode="serialization")
+    for definition in schema["$defs"].values():  # defaulted in Python constructors, required on the wire
+        if "protocol_version" in definition.get("properties", {}):
+            definition["required"] = sorted({*definition.get("required", []), "protocol_version"})
     schema["title"] = f"bcssn-sim wire protocol {PROTOCOL_VERSION}"
     schema["description"] = ("Body of a message. On the wire it is the 'body' of the JSON header (see "
-                             "unity_protocol/codec.py); the 'kind' tag travels as the header's 'type'.")
+                             "unity_protocol/codec.py); the 'kind' tag travels as the header's 'type'. Unknown "
+                             "fields are refused unless the sender's minor version is newer than the receiver's "
+                             "(then they are ignored); numbers are never coerced from strings or booleans.")
     return schema
 
 

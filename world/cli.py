@@ -7,6 +7,8 @@ import os
 import sys
 from pathlib import Path
 
+from bridge.session import add_zenoh_config_argument
+
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 log = logging.getLogger(__name__)
 
@@ -30,18 +32,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="camera: also send a front camera's pixel detections, and ask the server to plan on them")
     parser.add_argument("--pixel-noise", type=float, default=1.0, metavar="PX",
                         help="std of the camera detections' pixel noise (default 1.0)")
+    parser.add_argument("--retry-deadline", type=float, default=120.0, metavar="S",
+                        help="how long to keep retrying (with backoff) while no server answers before giving up; the "
+                             "finished episodes are written to --json all the same (default 120)")
+    add_zenoh_config_argument(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.client import WorldClient
+    from bridge.client import ServerUnavailable, WorldClient
     from unity_protocol.messages import VehicleParams, WorldHello
     from world.camera import CameraConfig
     from world.ego import EGO_MODELS
     from world.metrics import aggregate, format_table
     from world.recording import EpisodeRecorder
-    from world.runner import run_episodes
+    from world.runner import RunInterrupted, run_episodes
     from world.scenarios import SCENARIOS, suite_schedule
     from world.sim import MockWorld
 
@@ -55,18 +61,36 @@ def run(args: argparse.Namespace) -> int:
     camera = CameraConfig(pixel_noise_px=args.pixel_noise) if args.perception == "camera" else None
     world = MockWorld(vehicle, EGO_MODELS[args.ego_model](vehicle), camera)
     schedule = suite_schedule(args.scenario, args.episodes, args.seed)
-    with WorldClient(hello, connect=[args.connect]) as client, _writer(args.record) as writer:
-        planner = args.planner_name or client.server_info.planner
-        if writer is not None and planner != "expert":
-            log.warning("recording with planner %r; training data should come from the expert", planner)
-        recorder = None if writer is None else EpisodeRecorder(writer)
-        episodes = run_episodes(client, world, schedule, recorder, progress=not args.no_progress)
+    client = WorldClient(hello, connect=[args.connect], reconnect_deadline_s=args.retry_deadline,
+                         zenoh_config=args.zenoh_config)
+    try:
+        with client, _writer(args.record) as writer:
+            planner = args.planner_name or client.server_info.planner
+            if writer is not None and planner != "expert":
+                log.warning("recording with planner %r; training data should come from the expert", planner)
+            recorder = None if writer is None else EpisodeRecorder(writer)
+            episodes = run_episodes(client, world, schedule, recorder, progress=not args.no_progress)
+    except ServerUnavailable as exc:
+        done = exc.episodes if isinstance(exc, RunInterrupted) else []
+        print(f"bcssn-sim world: gave up after {args.retry_deadline:.0f} s without a server ({exc}); "
+              f"{len(done)} of {len(schedule)} episodes finished", file=sys.stderr)
+        if done:
+            _write_summary(args, aggregate(args.planner_name or _planner_of(client), done))
+        return 3
     summary = aggregate(planner, episodes)
     print(format_table(summary))
+    _write_summary(args, summary)
+    return 0
+
+
+def _planner_of(client) -> str:
+    return client.server_info.planner if client.server_info is not None else "unknown"
+
+
+def _write_summary(args: argparse.Namespace, summary) -> None:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(summary.model_dump_json(indent=2) + "\n")
-    return 0
 
 
 def _writer(path: Path | None) -> contextlib.AbstractContextManager:

@@ -3,7 +3,7 @@ lockstep, exactly as Unity talks to the server."""
 
 from tqdm import tqdm
 
-from bridge.client import WorldClient
+from bridge.client import ServerUnavailable, WorldClient
 from unity_protocol.messages import EpisodeEnd
 from world.loop import run_episode
 from world.metrics import EpisodeMetrics
@@ -11,13 +11,31 @@ from world.recording import EpisodeRecorder
 from world.sim import MockWorld
 
 
+class RunInterrupted(ServerUnavailable):
+    """No server came back within the client's deadline; ``episodes`` are the ones that finished before."""
+
+    def __init__(self, cause: ServerUnavailable, episodes: list[EpisodeMetrics]) -> None:
+        super().__init__(str(cause))
+        self.episodes = episodes
+
+
 def run_episodes(client: WorldClient, world: MockWorld, schedule: list[tuple[str, int]],
                  recorder: EpisodeRecorder | None = None, progress: bool = True) -> list[EpisodeMetrics]:
     """For each (scenario, seed): send the map, step until done, report the episode's end.
 
-    ``client`` must be connected. Episode ids count from 0 in schedule order.
+    ``client`` must be connected. Episode ids count from 0 in schedule order. Raises RunInterrupted,
+    carrying the finished episodes, when the server stays away past the client's deadline.
     """
-    results = []
+    results: list[EpisodeMetrics] = []
+    try:
+        _run(client, world, schedule, recorder, progress, results)
+    except ServerUnavailable as exc:
+        raise RunInterrupted(exc, results) from exc
+    return results
+
+
+def _run(client: WorldClient, world: MockWorld, schedule: list[tuple[str, int]], recorder: EpisodeRecorder | None,
+         progress: bool, results: list[EpisodeMetrics]) -> None:
     bar = tqdm(total=len(schedule), unit="episode", disable=not progress)
     for episode_id, (scenario, seed) in enumerate(schedule):
         world.reset(scenario, seed, episode_id)
@@ -29,4 +47,3 @@ def run_episodes(client: WorldClient, world: MockWorld, schedule: list[tuple[str
         bar.set_postfix(scenario=scenario, collisions=sum(metrics.collisions.values()))
         bar.update()
     bar.close()
-    return results
