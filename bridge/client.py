@@ -12,6 +12,7 @@ goes, the client finds a server again (the same one restarted, or another), repe
 the episode's map, and retries, backing off, until ``reconnect_deadline_s`` has passed without an answer.
 """
 
+import hashlib
 import logging
 from collections import deque
 import threading
@@ -157,9 +158,9 @@ class WorldClient:
             backoff = self._sleep(backoff)
 
     def _candidates(self) -> list[str | None]:
-        """Servers to try, least loaded first (ties by id); the unscoped 1.0 keys when none announces itself."""
+        """Servers to try, least loaded first; the unscoped 1.0 keys when none announces itself."""
         infos = []
-        for reply in self._require_session().get(keys.ALL_SERVERS_INFO, timeout=self.discovery_timeout_s):
+        for reply in discover_servers(self._require_session(), self.discovery_timeout_s):
             if reply.ok is None:
                 continue
             try:
@@ -171,7 +172,8 @@ class WorldClient:
                 infos.append(message)
         if not infos:
             return [None]
-        return [info.server_id for info in sorted(infos, key=lambda i: (i.worlds, i.server_id))]
+        # ties broken by a hash of (world, server): worlds that arrive together spread over equally loaded servers
+        return [info.server_id for info in sorted(infos, key=lambda i: (i.worlds, _rendezvous(self.world_id, i.server_id)))]
 
     # requests --------------------------------------------------------------------------------------
     def _request(self, leaf: str, message: Message, expected: type[Message]) -> Message:
@@ -253,3 +255,13 @@ class WorldClient:
         except ProtocolError as exc:  # a broken server message must not kill Zenoh's callback thread
             log.warning("world %s: undecodable message on %s: %s", self.world_id, sample.key_expr, exc)
             return None
+
+
+def _rendezvous(world_id: str, server_id: str) -> bytes:
+    return hashlib.blake2b(f"{world_id}/{server_id}".encode(), digest_size=8).digest()
+
+
+def discover_servers(session: zenoh.Session, timeout_s: float) -> "zenoh.Handler":
+    """Every server's reply on ``bcssn/v1/server/*/info``: all queryables, not the nearest one, none merged."""
+    return session.get(keys.ALL_SERVERS_INFO, target=zenoh.QueryTarget.ALL,
+                       consolidation=zenoh.ConsolidationMode.NONE, timeout=timeout_s)

@@ -16,13 +16,18 @@ def zenoh_config(mode: str, listen: list[str] | None = None, connect: list[str] 
 
     ``config_file``: a Zenoh JSON5 config (TLS certificates, user/password, access control, ...) that
     these settings are laid over: its own mode and endpoints are replaced by ours where we give them.
-    Multicast scouting is off so that tests and demos on one machine never find each other by accident.
+    Multicast scouting is off so that tests and demos on one machine never find each other by accident;
+    shared memory is off (see below).
     """
     if config_file is not None and not Path(config_file).is_file():
         raise FileNotFoundError(f"Zenoh config {config_file} does not exist")
     config = zenoh.Config() if config_file is None else zenoh.Config.from_file(str(config_file))
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
+    # Zenoh maps and locks the shared-memory pool (~20 MB) of every local process that sends it a large
+    # message and never unmaps it (eclipse-zenoh/zenoh#2787): a server would grow by that much per world
+    # process for good. Loopback TCP is fast enough for our messages, and SHM never crosses machines anyway.
+    config.insert_json5("transport/shared_memory/enabled", "false")
     if listen is not None:
         config.insert_json5("listen/endpoints", json.dumps(listen))
     if connect is not None:

@@ -2,7 +2,7 @@
 
 The session: world "w0" drives episode 0 (30 steps, camera on the first 3, a raster every step,
 a front and a side collision) and episode 1 (20 steps, no raster, no camera, a rear collision);
-world "b/1" (a name that needs escaping in entity paths) drives episode 0 (10 steps, no collision).
+world "b:1" (a name that needs escaping in entity paths) drives episode 0 (10 steps, no collision).
 """
 
 import os
@@ -97,7 +97,7 @@ def synthetic_raster() -> np.ndarray:
 EPISODES = [
     ("w0", 0, 30, {5: (CollisionType.FRONT,), 12: (CollisionType.SIDE,)}, range(3), True),
     ("w0", 1, 20, {7: (CollisionType.REAR,)}, range(0), False),
-    ("b/1", 0, 10, {}, range(0), True),
+    ("b:1", 0, 10, {}, range(0), True),
 ]
 
 

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from bridge.client import WorldClient
+from bridge.client import WorldClient, discover_servers
 from bridge.session import open_session
 from model.planners.registry import make_planner
 from server.closed_loop import free_endpoint
@@ -219,3 +219,56 @@ def test_a_refusal_tells_the_world_which_request_it_answers(server, good, raw_se
     assert caught.value.code == ErrorCode.NO_MAP
     assert wait_until(lambda: any(e.step == 3 and e.episode_id == 5 and e.key == keys.step("good", good.server_id)
                                   for e in list(good.errors)))
+
+
+def test_two_servers_on_one_mesh_each_world_served_by_one_and_moved_when_its_server_goes(endpoint):
+    import threading
+
+    first = start(endpoint, server_id="first")
+    second = Server(ServerSettings(connect=[endpoint], planner="constant-velocity", server_id="second"),
+                    make_planner("constant-velocity")).start()
+    steps_per_world, worlds = 60, [f"mesh-{i}" for i in range(6)]
+    served_by: dict[str, set[str]] = {w: set() for w in worlds}
+    errors: list[BaseException] = []
+    halfway = threading.Barrier(len(worlds) + 1, timeout=60)
+
+    def drive(world_id: str) -> None:
+        try:
+            with WorldClient(WorldHello(world_id=world_id), connect=[endpoint], query_timeout_s=3.0,
+                             reconnect_deadline_s=30.0) as world:
+                world.send_map(straight_map(world_id))
+                for step in range(steps_per_world):
+                    if step == steps_per_world // 2:
+                        halfway.wait()
+                    assert world.step(observation(world_id, step)).step == step
+                    served_by[world_id].add(world.server_id)
+        except BaseException as exc:  # reported to the test thread below
+            errors.append(exc)
+
+    try:
+        assert wait_until(lambda: len(replies_on_all_servers(endpoint)) == 2)
+        threads = [threading.Thread(target=drive, args=(w,)) for w in worlds]
+        for thread in threads:
+            thread.start()
+        halfway.wait()
+        on_second = {w for w, servers in served_by.items() if "second" in servers}
+        second.stop()  # its liveliness token goes: its worlds find the first server
+        for thread in threads:
+            thread.join(120)
+        assert not errors, errors
+    finally:
+        second.stop()
+        first.stop()
+    first_steps, second_steps = first.stats().steps_by_world, second.stats().steps_by_world
+    assert on_second and set(first_steps) - on_second, "worlds that arrive together spread over both servers"
+    for world_id in worlds:  # every step planned exactly once, by one server or the other
+        assert first_steps.get(world_id, 0) + second_steps.get(world_id, 0) == steps_per_world, world_id
+    assert all("first" in served_by[w] for w in on_second)
+
+
+def replies_on_all_servers(endpoint: str) -> list[ServerInfo]:
+    session = open_session("client", connect=[endpoint])
+    try:
+        return [decode(r.ok.payload.to_bytes()) for r in discover_servers(session, 1.0) if r.ok is not None]
+    finally:
+        session.close()
