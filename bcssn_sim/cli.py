@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "raster": ("model.cli:configure_raster", "rasterize frames of an l5kit zarr into an .npz for inspection"),
     "calibrate": ("calibration.cli:configure", "calibrate a camera from checkerboard images (K, distortion, R, T)"),
     "replay": ("server.replay:configure", "open a recorded .rrd in the Rerun viewer, or summarise it"),
+    "secure-setup": ("server.security:configure", "write Zenoh TLS + user/password + per-world ACL configs for a server and its worlds"),
     "protocol": ("unity_protocol.cli:configure", "export the wire protocol's JSON Schema and golden vectors"),
 }
 

@@ -55,7 +55,8 @@ class WorldClient:
                  reconnect_deadline_s: float = 120.0, zenoh_config: Path | None = None,
                  discovery_timeout_s: float = 1.0) -> None:
         self.hello = hello if hello.instance_id else hello.model_copy(update={"instance_id": uuid.uuid4().hex[:16]})
-        self.connect_endpoints = connect or [DEFAULT_ENDPOINT]
+        # a Zenoh config file names its own endpoints; ours is the default only without one
+        self.connect_endpoints = connect or (None if zenoh_config is not None else [DEFAULT_ENDPOINT])
         self.query_timeout_s = query_timeout_s
         self.retry = RetryPolicy(deadline_s=reconnect_deadline_s)
         self.zenoh_config = zenoh_config

@@ -86,7 +86,8 @@ def _serve(args: argparse.Namespace) -> int:
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: server.request_stop())
     with server:
-        print(f"bcssn-sim server on {', '.join(settings.listen if not settings.connect else settings.connect)} "
+        where = settings.connect or settings.listen_endpoints or [f"the endpoints of {settings.zenoh_config}"]
+        print(f"bcssn-sim server on {', '.join(where)} "
               f"planner={planner.name} id={server.server_id}" + (f" recording={recorder.path}" if recorder else ""), flush=True)
         server.wait()
     if args.stats_json:

@@ -140,7 +140,7 @@ class Server:
     # lifecycle -----------------------------------------------------------------------------------
     def start(self) -> "Server":
         s = self.settings
-        listen = s.listen if not s.connect or "listen" in s.model_fields_set else []
+        listen = s.listen_endpoints
         self._session = open_session(s.zenoh_mode, listen=listen, connect=s.connect or None,
                                      config_file=s.zenoh_config)
         self._entities = self._declare(self._session)

@@ -13,8 +13,8 @@ from unity_protocol.codec import DEFAULT_MAX_MESSAGE_BYTES
 class ServerSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="BCSSN_", extra="forbid")
 
-    listen: list[str] = Field(default_factory=lambda: [DEFAULT_ENDPOINT],
-                              description="Zenoh endpoints the server's router listens on")
+    listen: list[str] | None = Field(None, description=f"Zenoh endpoints the server listens on (default "
+                                     f"{DEFAULT_ENDPOINT}; with connect or a zenoh_config: none of ours)")
     connect: list[str] = Field(default_factory=list,
                                description="join an existing Zenoh router network instead (the server becomes a peer)")
     planner: str = "expert"
@@ -30,6 +30,14 @@ class ServerSettings(BaseSettings):
                                   "long without a message")
     serve_unscoped: bool | None = Field(None, description="also answer the 1.0 unscoped keys (default: when this "
                                         "server is the router, i.e. without connect)")
+
+    @property
+    def listen_endpoints(self) -> list[str] | None:
+        """What the session listens on: the given endpoints; else the default endpoint, unless the server joins
+        a network (connect) or a Zenoh config file names its own (None: leave the file's as they are)."""
+        if self.listen is not None:
+            return self.listen
+        return None if self.connect or self.zenoh_config is not None else [DEFAULT_ENDPOINT]
 
     @property
     def zenoh_mode(self) -> str:

@@ -7,15 +7,14 @@ import os
 import sys
 from pathlib import Path
 
-from bridge.session import add_zenoh_config_argument
+from bridge.session import DEFAULT_ENDPOINT, add_zenoh_config_argument
 
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 log = logging.getLogger(__name__)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--connect", default=DEFAULT_CONNECT, metavar="ENDPOINT",
-                        help=f"the server's Zenoh endpoint (default {DEFAULT_CONNECT})")
+    parser.add_argument("--connect", default=None, metavar="ENDPOINT",
+                        help=f"the server's Zenoh endpoint (default {DEFAULT_ENDPOINT}, or those of --zenoh-config)")
     parser.add_argument("--world-id", default=None, help="this world's id on the wire (default mock-<pid>)")
     parser.add_argument("--scenario", default="all", metavar="NAME|all",
                         help="one scenario of the suite, or all of them in turn (default all)")
@@ -61,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     camera = CameraConfig(pixel_noise_px=args.pixel_noise) if args.perception == "camera" else None
     world = MockWorld(vehicle, EGO_MODELS[args.ego_model](vehicle), camera)
     schedule = suite_schedule(args.scenario, args.episodes, args.seed)
-    client = WorldClient(hello, connect=[args.connect], reconnect_deadline_s=args.retry_deadline,
+    client = WorldClient(hello, connect=[args.connect] if args.connect else None, reconnect_deadline_s=args.retry_deadline,
                          zenoh_config=args.zenoh_config)
     try:
         with client, _writer(args.record) as writer:
