@@ -97,6 +97,7 @@ def test_a_hello_in_the_same_batch_as_the_worlds_pending_step(server, good, raw_
     replies(raw_session, keys.map_("again"), encode(straight_map("again")))
     # the step and a re-announcement arrive within one batch window: the hello drops the world's maps
     step = raw_session.get(keys.step("again"), payload=encode(observation("again", 0)), timeout=5)
+    time.sleep(0.05)  # inside the 200 ms window the step opened: it comes first in the batch, the hello after
     rehello = raw_session.get(keys.hello("again"), payload=encode(hello), timeout=5)
     answers = [decode(r.ok.payload.to_bytes()) for r in step if r.ok is not None]
     assert [type(a) for a in answers] == [Action], answers
@@ -272,3 +273,26 @@ def replies_on_all_servers(endpoint: str) -> list[ServerInfo]:
         return [decode(r.ok.payload.to_bytes()) for r in discover_servers(session, 1.0) if r.ok is not None]
     finally:
         session.close()
+
+
+def fuzz_key(case) -> str:
+    return keys.SERVER_INFO if case.leaf == "info" else keys.scoped(case.world_id, None, case.leaf)
+
+
+def test_a_seeded_fuzz_campaign_is_answered_case_by_case_while_a_world_steps(server, good, raw_session):
+    from unity_protocol.fuzz import CATEGORIES, cases
+
+    assert isinstance(replies(raw_session, keys.hello("fuzz"), encode(WorldHello(world_id="fuzz")))[0], ServerInfo)
+    replies(raw_session, keys.map_("fuzz"), encode(straight_map("fuzz")))
+    server.settings.batch_window_ms = 0.0  # hundreds of queries: no need to wait for company
+    answered: dict[str, dict[str, int]] = {name: {} for name in CATEGORIES}
+    for i, case in enumerate(cases(40, "fuzz", seed=1)):
+        answer = replies(raw_session, fuzz_key(case), case.payload, timeout_s=15.0)
+        assert len(answer) == 1, (case.category, case.payload[:80])
+        assert not isinstance(answer[0], Action), (case.category, case.payload[:80])
+        code = answer[0].code.value if isinstance(answer[0], ErrorMessage) else type(answer[0]).__name__
+        answered[case.category][code] = answered[case.category].get(code, 0) + 1
+        if i % 50 == 0:
+            assert_serving(server, good, i)
+    assert "internal" not in {code for codes in answered.values() for code in codes}, answered
+    assert_serving(server, good, 10_000)

@@ -95,9 +95,9 @@ def peek_header(data: bytes | bytearray | memoryview | None) -> dict[str, Any]:
 
 
 MAX_JSON_DEPTH = 32
+MAX_HEADER_BYTES = 4 * 1024 * 1024  # the mock town's map is 240 kB of JSON
 MAX_ARRAYS = 64
 MAX_ARRAY_DIMS = 4
-MAX_INTEGER_DIGITS = 24  # int64 has 19; Python's own limit (4,300) is far past anything a message holds
 _HEADER_KEYS = {"type", "body", "arrays"}
 _ARRAY_KEYS = {"dtype", "shape", "offset", "nbytes"}
 
@@ -111,16 +111,17 @@ def _split(view: memoryview) -> tuple[dict[str, Any], memoryview]:
     end = PREAMBLE.size + header_len
     if end > len(view):
         raise ProtocolError(ErrorCode.MALFORMED, f"header length {header_len} runs past the message end")
+    if header_len > MAX_HEADER_BYTES:  # parsing holds the GIL: a huge header would stall every world
+        raise ProtocolError(ErrorCode.OVERSIZED, f"JSON header of {header_len} bytes exceeds the limit of "
+                            f"{MAX_HEADER_BYTES} (large data belongs in the arrays)", field="header")
     try:
-        header = json.loads(bytes(view[PREAMBLE.size:end]).decode("utf-8"), parse_constant=_refuse_constant,
-                            parse_int=_bounded_int)
+        header = json.loads(bytes(view[PREAMBLE.size:end]).decode("utf-8"), parse_constant=_refuse_constant)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ProtocolError(ErrorCode.MALFORMED, f"header is not JSON: {exc}") from None
     except _NonFinite as exc:
         raise ProtocolError(ErrorCode.NON_FINITE, f"header contains {exc}") from None
-    except _TooLong as exc:
-        raise ProtocolError(ErrorCode.INVALID, f"header holds an integer of {exc} digits (at most "
-                            f"{MAX_INTEGER_DIGITS})") from None
+    except ValueError:  # Python's own bound on integer literals (4,300 digits); the models bound the rest
+        raise ProtocolError(ErrorCode.INVALID, "header holds an integer literal of more than 4,300 digits") from None
     except RecursionError:
         raise ProtocolError(ErrorCode.MALFORMED, f"header is nested deeper than {MAX_JSON_DEPTH} levels") from None
     if not isinstance(header, dict):
@@ -132,18 +133,8 @@ class _NonFinite(ValueError):
     pass
 
 
-class _TooLong(ValueError):
-    pass
-
-
 def _refuse_constant(name: str) -> float:
     raise _NonFinite(name)
-
-
-def _bounded_int(text: str) -> int:
-    if len(text.lstrip("-")) > MAX_INTEGER_DIGITS:
-        raise _TooLong(len(text))
-    return int(text)
 
 
 def _strict_int(value: Any) -> bool:

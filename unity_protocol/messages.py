@@ -41,7 +41,8 @@ def _bounded(low: float, high: float) -> Any:
     return Annotated[float, Strict(), Field(ge=low, le=high, allow_inf_nan=False)]
 
 
-FiniteFloat = Annotated[float, Strict(), Field(allow_inf_nan=False, ge=-1e9, le=1e9)]
+# bounds go on each field (a bound inside this alias would override the field's own: pydantic applies the last)
+FiniteFloat = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 Metres = _bounded(-MAX_COORDINATE_M, MAX_COORDINATE_M)
 Speed = _bounded(-MAX_SPEED_MPS, MAX_SPEED_MPS)
 Angle = _bounded(-MAX_ANGLE_RAD, MAX_ANGLE_RAD)
@@ -54,7 +55,7 @@ WorldId = Annotated[str, AfterValidator(lambda value: validate_world_id(value) o
 Version = Annotated[str, StringConstraints(pattern=VERSION_PATTERN)]
 # JSON has no tuples and no enums: these two containers take JSON's list and string, their contents stay strict
 Point2 = Annotated[tuple[Metres, Metres], Strict(False)]
-Point3 = Annotated[tuple[FiniteFloat, FiniteFloat, FiniteFloat], Strict(False)]
+Point3 = Annotated[tuple[Metres, Metres, Metres], Strict(False)]
 
 
 def _lax(enum: type[Enum]) -> Any:
@@ -167,7 +168,7 @@ class CameraIntrinsics(WireModel):
     cy_px: FiniteFloat = Field(ge=-1e6, le=1e6)
     width_px: int = Field(gt=0, le=16384)
     height_px: int = Field(gt=0, le=16384)
-    distortion: list[FiniteFloat] = Field(default_factory=lambda: [0.0] * 5, max_length=8)
+    distortion: list[_bounded(-1e3, 1e3)] = Field(default_factory=lambda: [0.0] * 5, max_length=8)
 
 
 class CameraPose(WireModel):
@@ -323,7 +324,7 @@ class Action(Message):
     trajectory_ego: list[Waypoint] = Field(min_length=TRAJECTORY_STEPS, max_length=TRAJECTORY_STEPS)
     trajectory_world: list[Waypoint] = Field(min_length=TRAJECTORY_STEPS, max_length=TRAJECTORY_STEPS)
     controls: Controls
-    planner_latency_ms: FiniteFloat = Field(ge=0)
+    planner_latency_ms: FiniteFloat = Field(ge=0, le=1e7)
 
 
 class EpisodeEnd(Message):

@@ -1,0 +1,148 @@
+"""Malformed messages by category, seeded: what the server's fuzz test and ``bench/fuzz_server.py`` send.
+
+Each case is (category, leaf, world id in the key, payload). Every one of them is something a receiver
+must refuse with a typed ErrorMessage: none is a valid message for the key it is sent on.
+"""
+
+import json
+import random
+import struct
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+from unity_protocol.codec import MAGIC, encode
+from unity_protocol.messages import EgoState, Observation
+
+_Case = Callable[[random.Random, str], bytes]
+
+
+@dataclass(frozen=True)
+class FuzzCase:
+    category: str
+    leaf: str  # hello | map | step | episode | info
+    world_id: str  # the id in the key (may be invalid on purpose)
+    payload: bytes
+
+
+def frame(header: object, tail: bytes = b"") -> bytes:
+    """Wire bytes around any JSON header (or raw header bytes)."""
+    text = header if isinstance(header, bytes) else json.dumps(header).encode()
+    return struct.pack("<4sI", MAGIC, len(text)) + text + tail
+
+
+def valid_observation(world_id: str, step: int = 0) -> dict:
+    """The header of a valid observation, to be broken one way at a time."""
+    obs = Observation(world_id=world_id, episode_id=0, step=step, sim_time_s=0.1 * step,
+                      ego=EgoState(x_m=1.0, y_m=0.0, yaw_rad=0.0, vx_mps=5.0, vy_mps=0.0))
+    return json.loads(encode(obs)[8:].decode())
+
+
+def _with_body(rng: random.Random, world_id: str, changes: dict[str, object]) -> bytes:
+    header = valid_observation(world_id, rng.randrange(100))
+    header["body"].update(changes)
+    return frame(header)
+
+
+def _framing(rng: random.Random, world_id: str) -> bytes:
+    choices = [
+        lambda: bytes(rng.randrange(256) for _ in range(rng.randrange(0, 64))),
+        lambda: MAGIC[: rng.randrange(4)],
+        lambda: b"XXXX" + struct.pack("<I", 2) + b"{}",
+        lambda: struct.pack("<4sI", MAGIC, rng.randrange(1000, 2**32)) + b"{}",
+        lambda: frame(b"\xff\xfe" + bytes(rng.randrange(256) for _ in range(20))),
+        lambda: frame(b"{" * rng.randrange(1, 5)),
+    ]
+    return rng.choice(choices)()
+
+
+def _json(rng: random.Random, world_id: str) -> bytes:
+    depth = rng.choice([33, 200, 1000, 5000, 100_000])
+    choices = [
+        lambda: frame(b'{"type": "observation", "body": ' + b"[" * depth + b"]" * depth + b', "arrays": []}'),
+        lambda: frame(b'{"type": "observation", "body": {"step": ' + b"9" * rng.choice([25, 5000, 20000])
+                      + b'}, "arrays": []}'),
+        lambda: frame(b'{"type": "observation", "body": {"sim_time_s": NaN}, "arrays": []}'),
+        lambda: frame(b'{"type": "observation", "body": {"sim_time_s": Infinity}, "arrays": []}'),
+        lambda: frame(b"[1, 2, 3]"),
+        lambda: frame(b'"just a string"'),
+    ]
+    return rng.choice(choices)()
+
+
+def _header(rng: random.Random, world_id: str) -> bytes:
+    header = valid_observation(world_id)
+    choices = [
+        lambda: frame({**header, "extra": 1}),
+        lambda: frame({k: v for k, v in header.items() if k != "arrays"}),
+        lambda: frame({**header, "body": {**header["body"], "kind": "map"}}),
+        lambda: frame({**header, "type": rng.choice(["teleport", 7, None, "observation "])}),
+        lambda: frame({**header, "body": rng.choice([[], "body", 3, None])}),
+        lambda: frame({**header, "arrays": rng.choice([{}, "x", 5])}),
+    ]
+    return rng.choice(choices)()
+
+
+def _version(rng: random.Random, world_id: str) -> bytes:
+    version = rng.choice(["01.0.0", "1.0", "1.0.0.0", "١.٠.٠", "2.0.0", "0.9.0", "v1.0.0", 1, None, "1.0.0-rc1",
+                          "1." + "0" * 40 + ".0"])
+    return _with_body(rng, world_id, {"protocol_version": version})
+
+
+def _arrays(rng: random.Random, world_id: str) -> bytes:
+    header = valid_observation(world_id)
+    header["body"]["raster"] = {"$array": 0}
+    good = {"dtype": "float32", "shape": [224, 224, 5], "offset": 0, "nbytes": 224 * 224 * 5 * 4}
+    entries = [
+        {**good, "nbytes": float(good["nbytes"])},
+        {**good, "offset": "0"},
+        {**good, "extra": 1},
+        {k: v for k, v in good.items() if k != "offset"},
+        {**good, "dtype": "float64"},
+        {**good, "shape": [2**40, 2**40, 5]},
+        {**good, "shape": [True, 224, 5]},
+        {**good, "shape": [224, 224, 5, 1, 1]},
+    ]
+    choices = [
+        lambda: frame({**header, "arrays": [rng.choice(entries)]}, b"\x00" * 16),
+        lambda: frame({**header, "arrays": [good]}, b"\x00" * (good["nbytes"] + rng.randrange(1, 9))),
+        lambda: frame({**header, "arrays": [{"dtype": "uint8", "shape": [4], "offset": 0, "nbytes": 4}] * 2},
+                      b"\x00" * 4),
+        lambda: frame({**header, "arrays": [{"dtype": "uint8", "shape": [0], "offset": 0, "nbytes": 0}] * 100_000}),
+        lambda: frame({**header, "arrays": [{"dtype": "uint8", "shape": [1], "offset": 0, "nbytes": 1}]}, b"\x00"),
+    ]
+    return rng.choice(choices)()
+
+
+def _values(rng: random.Random, world_id: str) -> bytes:
+    ego = valid_observation(world_id)["body"]["ego"]
+    changes = rng.choice([
+        {"step": True}, {"step": -1}, {"step": 2**40}, {"step": 1.5}, {"sim_time_s": "1.0"}, {"sim_time_s": -1.0},
+        {"episode_id": "0"}, {"ego": {**ego, "x_m": 1e300}}, {"ego": {**ego, "x_m": {"$array": 0}}},
+        {"ego": {**ego, "vx_mps": 1e5}}, {"ego": {**ego, "yaw_rad": True}}, {"agents": [{"track_id": 0}] * 600},
+        {"agents": "none"}, {"teleport": True}, {"ego": None}, {"sim_time_s": 10**30},
+    ])
+    return _with_body(rng, world_id, changes)
+
+
+def _identity(rng: random.Random, world_id: str) -> bytes:
+    return _with_body(rng, world_id, {"world_id": rng.choice(["", "x" * 65, "a b", "a/b", "*", "other-world", 7])})
+
+
+CATEGORIES: dict[str, _Case] = {
+    "framing": _framing,
+    "json": _json,
+    "header": _header,
+    "version": _version,
+    "arrays": _arrays,
+    "values": _values,
+    "identity": _identity,
+}
+LEAVES = ("hello", "map", "step", "episode", "info")
+
+
+def cases(count_per_category: int, world_id: str, seed: int = 0) -> Iterator[FuzzCase]:
+    """``count_per_category`` cases of each category, interleaved, each on a random leaf; reproducible from ``seed``."""
+    rng = random.Random(seed)
+    for _ in range(count_per_category):
+        for name, make in CATEGORIES.items():
+            yield FuzzCase(name, rng.choice(LEAVES), world_id, make(rng, world_id))
