@@ -2,10 +2,11 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-# Debian packages for the Unity package's C# tests (compiled with mono's mcs, NUnit, Newtonsoft.Json).
-CSHARP_PACKAGES := mono-mcs mono-runtime libnewtonsoft-json-cil-dev libnunit-cil-dev nunit-console
+# Debian packages for the Unity package's C# tests (compiled with mono's mcs, NUnit, Newtonsoft.Json; libpython3.11
+# for the zenoh-c build the C# client loads in tests, see bridge/csharp_client.py).
+CSHARP_PACKAGES := mono-mcs mono-runtime libnewtonsoft-json-cil-dev libnunit-cil-dev nunit-console libpython3.11
 
-.PHONY: setup demo test csharp-toolchain bench table
+.PHONY: setup demo test csharp-toolchain csharp-client bench table
 
 setup: $(VENV)/.installed
 
@@ -22,6 +23,12 @@ demo: setup
 csharp-toolchain:
 	@dpkg -s $(CSHARP_PACKAGES) >/dev/null 2>&1 \
 	  || (apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $(CSHARP_PACKAGES))
+
+# The Unity package's C# reference client against a running server: make csharp-client CONNECT=tcp/127.0.0.1:7447
+CONNECT ?= tcp/127.0.0.1:7447
+EPISODES ?= 1
+csharp-client: setup csharp-toolchain
+	@$(BIN)/python -m bridge.csharp_client --connect $(CONNECT) --episodes $(EPISODES)
 
 test: setup csharp-toolchain
 	$(BIN)/python -m pytest $(ARGS)

@@ -59,6 +59,37 @@ class UnityLane:
     speed_limit_mps: float = 13.9
 
 
+@dataclass(frozen=True)
+class ReferenceScene:
+    """The reference Unity scene that this client and the C# reference client both drive (its twin is
+    unity_protocol/unity/Tests~/ReferenceClient/ReferenceScene.cs: keep the two in step). Unity frame: one straight
+    lane along +Z centred on x = 0; the ego at the origin (box centre 0.5 m up) driving +Z at 10 m/s; one lead car
+    in the lane ahead at constant speed, its gap (30 to 50 m) and speed (6 to 9 m/s) set by the seed."""
+
+    seed: int
+    route: tuple[str, ...] = ("main",)
+
+    @property
+    def lead_gap_m(self) -> float:
+        return 30.0 + 5.0 * (self.seed % 5)
+
+    @property
+    def lead_speed_mps(self) -> float:
+        return 6.0 + self.seed % 4
+
+    def start_ego(self) -> UnityBody:
+        return UnityBody(position=np.array([0.0, 0.5, 0.0]), velocity=np.array([0.0, 0.0, 10.0]))
+
+    def agents_at(self, step: int, dt_s: float) -> list[UnityAgent]:
+        """The road users at observation ``step`` (time step x dt_s)."""
+        lead = UnityBody(position=np.array([0.0, 0.5, self.lead_gap_m + self.lead_speed_mps * (step * dt_s)]),
+                         velocity=np.array([0.0, 0.0, self.lead_speed_mps]))
+        return [UnityAgent(lead, track_id=1, length_m=4.5, width_m=1.9, label=AgentLabel.CAR)]
+
+    def lanes(self) -> list[UnityLane]:
+        return [UnityLane(lane_id="main", centerline=np.array([[0.0, 0.0, -50.0], [0.0, 0.0, 800.0]]))]
+
+
 def unity_yaw_rotation(unity_yaw_rad: float) -> np.ndarray:
     """Quaternion (x, y, z, w) of a rotation by ``unity_yaw_rad`` about Unity's +Y (Quaternion.Euler(0, deg, 0))."""
     return np.array([0.0, np.sin(unity_yaw_rad / 2), 0.0, np.cos(unity_yaw_rad / 2)])
@@ -178,6 +209,12 @@ class UnityReferenceClient:
         self._move_to(pose_along(start, action, dt_s), dt_s)
         self.step_index += 1
         return action
+
+    def drive(self, scene: ReferenceScene, steps: int, dt_s: float = 0.1) -> list[Action]:
+        """One episode of ``scene`` from its start: the map, then ``steps`` lockstep steps; the actions applied."""
+        self.ego, self.step_index = scene.start_ego(), 0
+        self.send_map(scene.lanes(), route=list(scene.route))
+        return [self.step(scene.agents_at(self.step_index, dt_s), dt_s) for _ in range(steps)]
 
     def _move_to(self, pose: Waypoint, dt_s: float) -> None:
         """Rigidbody.MovePosition / MoveRotation in Unity's frame; the velocities follow from the displacement."""

@@ -20,45 +20,31 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bridge import csharp_client as csharp
+from bridge.csharp_client import CSharpUnavailable
 from bridge.unity_client import UnityAgent, UnityBody, UnityLane, agent_box, ego_state, lane
 from conftest import under_ci
 from unity_protocol.codec import encode
 from unity_protocol.messages import AgentLabel, MapMessage, Observation
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-PACKAGE = REPO_ROOT / "unity_protocol" / "unity"
-GOLDEN = REPO_ROOT / "unity_protocol" / "golden"
-INSTALL_HINT = ("the C# toolchain is missing: run the README's test command `make test` (it installs "
-                "mono-mcs mono-runtime libnewtonsoft-json-cil-dev libnunit-cil-dev nunit-console), "
-                "or set BCSSN_SKIP_CSHARP=1 to skip the C# tests")
+GOLDEN = Path(__file__).resolve().parents[1] / "unity_protocol" / "golden"
 
 
-def _library(pattern: str) -> Path:
-    """A CLI library from Debian's *-cil-dev packages, e.g. /usr/lib/cli/nunit.framework-2.6.3/nunit.framework.dll."""
-    found = sorted(Path("/usr/lib/cli").glob(pattern))
-    if not found:
-        pytest.fail(f"{pattern} not found under /usr/lib/cli; {INSTALL_HINT}")
-    return found[-1]
-
-
-def _run(command: list[str], what: str, timeout_s: float) -> subprocess.CompletedProcess:
-    result = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s, check=False)
-    if result.returncode != 0:
-        pytest.fail(f"{what} failed (exit {result.returncode}):\n{result.stdout}\n{result.stderr}")
-    return result
-
-
-@pytest.fixture(scope="module")
-def toolchain() -> dict[str, str]:
+def _available(probe):
+    """``probe()``, or a skip (a failure under CI, or for a refused BCSSN_SKIP_CSHARP) saying what is missing."""
     if os.environ.get("BCSSN_SKIP_CSHARP") == "1":
         if under_ci():
             pytest.fail("BCSSN_SKIP_CSHARP=1 is refused under CI: the C# tests must run there")
         pytest.skip("BCSSN_SKIP_CSHARP=1: C# tests skipped")
-    tools = {name: shutil.which(name) for name in ("mcs", "mono", "nunit-console")}
-    missing = [name for name, path in tools.items() if path is None]
-    if missing:
-        pytest.fail(f"{', '.join(missing)} not on PATH; {INSTALL_HINT}")
-    return tools
+    try:
+        return probe()
+    except CSharpUnavailable as exc:
+        pytest.fail(f"{exc} (or set BCSSN_SKIP_CSHARP=1 to skip the C# tests)")
+
+
+@pytest.fixture(scope="module")
+def toolchain() -> dict[str, str]:
+    return _available(lambda: {name: csharp.tool(name) for name in csharp.TOOLS})
 
 
 def _write_reference_client_bytes(directory: Path) -> None:
@@ -81,28 +67,13 @@ def _write_reference_client_bytes(directory: Path) -> None:
     (directory / "map.bin").write_bytes(encode(road))
 
 
-def _sources(folder: Path, exclude: Path | None = None) -> list[str]:
-    return [str(p) for p in sorted(folder.rglob("*.cs")) if exclude is None or exclude not in p.parents]
-
-
-def _mcs(toolchain: dict[str, str], newtonsoft: Path) -> list[str]:
-    """mcs at a C# level Unity 2022.3 also accepts, warnings as errors."""
-    return [toolchain["mcs"], "-langversion:7.2", "-warnaserror+", "-target:library", "-r:System.Numerics",
-            f"-r:{newtonsoft}"]
-
-
 def test_csharp_package_tests_pass(toolchain: dict[str, str], tmp_path: Path) -> None:
-    newtonsoft = _library("Newtonsoft.Json*/Newtonsoft.Json.dll")
-    nunit = _library("nunit.framework*/nunit.framework.dll")
-    for dll in (newtonsoft, nunit):
-        shutil.copy(dll, tmp_path / dll.name)
-    runtime = tmp_path / "Bcssn.Sim.Runtime.dll"
+    nunit = _available(lambda: csharp.cli_library("nunit.framework*/nunit.framework.dll"))
+    shutil.copy(nunit, tmp_path / nunit.name)
+    runtime = csharp.compile_runtime(tmp_path)
     tests = tmp_path / "Bcssn.Sim.Tests.dll"
-    common = _mcs(toolchain, newtonsoft)
-    _run(common + [f"-out:{runtime}", *_sources(PACKAGE / "Runtime", exclude=PACKAGE / "Runtime" / "Unity")],
-         "compiling Runtime (without Runtime/Unity)", 300)
-    _run(common + [f"-r:{runtime}", f"-r:{nunit}", f"-out:{tests}", *_sources(PACKAGE / "Tests")],
-         "compiling Tests", 300)
+    csharp.compile_csharp(csharp.mcs_command() + [f"-r:{runtime}", f"-r:{nunit}", f"-out:{tests}",
+                                                  *csharp.sources(csharp.PACKAGE / "Tests")], "compiling Tests")
 
     report = tmp_path / "TestResult.xml"
     _write_reference_client_bytes(tmp_path / "reference")
@@ -121,22 +92,22 @@ def test_csharp_package_tests_pass(toolchain: dict[str, str], tmp_path: Path) ->
 
 
 def test_monobehaviours_compile_against_the_unity_api(toolchain: dict[str, str], tmp_path: Path) -> None:
-    newtonsoft = _library("Newtonsoft.Json*/Newtonsoft.Json.dll")
     unity_engine = tmp_path / "UnityEngine.dll"
-    subset = PACKAGE / "Tests~" / "UnityEngineSubset.cs"
-    _run([toolchain["mcs"], "-target:library", f"-out:{unity_engine}", str(subset)],
-         "compiling the UnityEngine subset", 300)
+    subset = csharp.PACKAGE / "Tests~" / "UnityEngineSubset.cs"
+    csharp.compile_csharp([toolchain["mcs"], "-target:library", f"-out:{unity_engine}", str(subset)],
+                          "compiling the UnityEngine subset")
     flags = ["-define:UNITY_5_3_OR_NEWER", f"-r:{unity_engine}", f"-out:{tmp_path / 'Runtime.dll'}"]
-    _run(_mcs(toolchain, newtonsoft) + flags + _sources(PACKAGE / "Runtime"),
-         "compiling Runtime with Runtime/Unity", 300)
+    csharp.compile_csharp(csharp.mcs_command() + flags + csharp.sources(csharp.PACKAGE / "Runtime"),
+                          "compiling Runtime with Runtime/Unity")
 
 
 def test_every_package_asset_has_a_unity_meta_file() -> None:
     """Unity ignores assets without a .meta file in a package installed from git (an immutable package)."""
-    assets = [p for p in PACKAGE.rglob("*")
-              if p.suffix != ".meta" and not any(part.endswith("~") for part in p.relative_to(PACKAGE).parts)]
-    missing = [str(p.relative_to(PACKAGE)) for p in assets if not p.with_name(p.name + ".meta").is_file()]
+    package = csharp.PACKAGE
+    assets = [p for p in package.rglob("*")
+              if p.suffix != ".meta" and not any(part.endswith("~") for part in p.relative_to(package).parts)]
+    missing = [str(p.relative_to(package)) for p in assets if not p.with_name(p.name + ".meta").is_file()]
     assert not missing, f"add .meta files (any unique guid) for: {missing}"
-    guids = [line.split()[1] for p in PACKAGE.rglob("*.meta")
+    guids = [line.split()[1] for p in package.rglob("*.meta")
              for line in p.read_text().splitlines() if line.startswith("guid:")]
     assert len(guids) == len(set(guids)), "two .meta files share a guid"

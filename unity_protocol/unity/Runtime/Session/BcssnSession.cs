@@ -25,7 +25,9 @@ namespace Bcssn.Sim.Session
         private readonly ConcurrentQueue<byte[]> incomingErrors = new ConcurrentQueue<byte[]>();
         private readonly object latestGate = new object();
         private readonly List<IDisposable> declarations = new List<IDisposable>();
-        private ActionMessage latestAction;
+        private byte[] receivedActionBytes;   // guarded by latestGate: written on a transport thread
+        private double receivedActionAtS;     // guarded by latestGate
+        private ActionMessage latestAction;   // the session's thread only, as latestActionAtS
         private double latestActionAtS;
         private MapMessage map;
         private double nextReconnectAtS;
@@ -153,15 +155,10 @@ namespace Bcssn.Sim.Session
         private StepResult StreamingStep(Observation observation, byte[] payload)
         {
             transport.Put(Keys.Observation(WorldId), payload);
-            ActionMessage action;
-            double receivedAtS;
-            lock (latestGate)
-            {
-                action = latestAction;
-                receivedAtS = latestActionAtS;
-            }
+            TakeStreamedAction();
+            ActionMessage action = latestAction;
             bool fresh = action != null && action.EpisodeId == observation.EpisodeId
-                && clock.NowSeconds - receivedAtS <= settings.StreamingActionMaxAgeS;
+                && clock.NowSeconds - latestActionAtS <= settings.StreamingActionMaxAgeS;
             return fresh ? Accept(action) : Timeout(observation);
         }
 
@@ -277,16 +274,32 @@ namespace Bcssn.Sim.Session
 
         private void OnStreamedAction(byte[] payload)
         {
-            // Runs on a transport thread: decode and store only.
+            // Runs on a transport thread: keep the newest payload and its arrival time; Step decodes it.
+            lock (latestGate)
+            {
+                receivedActionBytes = payload;
+                receivedActionAtS = clock.NowSeconds;
+            }
+        }
+
+        /// <summary>Decodes the newest streamed action, if one came since the last step (on the session's thread).</summary>
+        private void TakeStreamedAction()
+        {
+            byte[] payload;
+            double receivedAtS;
+            lock (latestGate)
+            {
+                payload = receivedActionBytes;
+                receivedAtS = receivedActionAtS;
+                receivedActionBytes = null;
+            }
+            if (payload == null) return;
             ActionMessage action;
             try { action = Codec.Decode(payload, settings.MaxMessageBytes) as ActionMessage; }
             catch (ProtocolException) { return; }
             if (action == null) return;
-            lock (latestGate)
-            {
-                latestAction = action;
-                latestActionAtS = clock.NowSeconds;
-            }
+            latestAction = action;
+            latestActionAtS = receivedAtS;
         }
 
         private void DispatchIncomingErrors()

@@ -4,8 +4,8 @@ using System.Runtime.InteropServices;
 namespace Bcssn.Sim.Transport
 {
     /// <summary>
-    /// P/Invoke declarations for zenoh-c 1.x (1.10.x recommended, matching the server's eclipse-zenoh 1.10). They are
-    /// compiled but never called in this repository's tests, which have no libzenohc: see the package README.
+    /// P/Invoke declarations for zenoh-c 1.x (1.10.x recommended, matching the server's eclipse-zenoh 1.10). The
+    /// repository's tests call them under mono against a zenoh-c 1.8.0 build (see the package README, "Tests").
     /// Owned/view/loaned zenoh-c objects are opaque: they live in unmanaged buffers allocated by
     /// <see cref="ZenohNative.Allocate"/>, larger than any zenoh-c 1.x type. In zenoh-c, "moving" an owned object is a
     /// pointer cast, so the owned buffer's pointer is passed where the C API takes z_moved_X_t*.
@@ -55,6 +55,7 @@ namespace Bcssn.Sim.Transport
         [DllImport(Library, CallingConvention = CallingConvention.Cdecl)] public static extern IntPtr z_session_loan_mut(IntPtr ownedSession);
         [DllImport(Library, CallingConvention = CallingConvention.Cdecl)] public static extern sbyte z_close(IntPtr loanedSession, IntPtr options);
         [DllImport(Library, CallingConvention = CallingConvention.Cdecl)] public static extern void z_session_drop(IntPtr movedSession);
+        [DllImport(Library, CallingConvention = CallingConvention.Cdecl)] public static extern void zc_stop_z_runtime();
 
         [DllImport(Library, CallingConvention = CallingConvention.Cdecl)] public static extern sbyte z_view_keyexpr_from_str(IntPtr viewKeyexpr, IntPtr nulTerminated);
         [DllImport(Library, CallingConvention = CallingConvention.Cdecl)] public static extern IntPtr z_view_keyexpr_loan(IntPtr viewKeyexpr);

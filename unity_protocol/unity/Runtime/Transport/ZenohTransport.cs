@@ -8,16 +8,19 @@ namespace Bcssn.Sim.Transport
     /// <summary>
     /// <see cref="ITransport"/> over zenoh-c 1.x (P/Invoke into the native library "zenohc", which the user installs
     /// under Assets/Plugins, see the README). Opens a Zenoh session in client mode connected to the given endpoints,
-    /// multicast scouting off, as the server expects. Subscriber and reply callbacks run on Zenoh threads and only
-    /// copy bytes into managed memory.
+    /// multicast scouting off, as the server expects. Subscriber and reply callbacks run on Zenoh's threads: they only
+    /// copy the payload into a managed array and hand it on (the session queues it for its own thread).
+    /// Every declaration is undeclared before the session closes, whatever order the caller disposes them in.
     /// </summary>
     public sealed class ZenohTransport : ITransport
     {
+        // Static, so that the delegates behind the native function pointers live as long as the process.
         private static readonly ZenohNative.SampleCallback OnSampleDelegate = OnSample;
         private static readonly ZenohNative.ReplyCallback OnReplyDelegate = OnReply;
         private static readonly ZenohNative.DropCallback OnDropDelegate = OnDrop;
 
         private readonly object gate = new object();
+        private readonly HashSet<NativeHandle> declarations = new HashSet<NativeHandle>();
         private IntPtr session;
 
         /// <summary>Opens the session; <paramref name="endpoints"/> like "tcp/127.0.0.1:7447".</summary>
@@ -55,8 +58,10 @@ namespace Bcssn.Sim.Transport
             {
                 using (var keyexpr = new ViewKeyexpr(key))
                 {
+                    IntPtr loaned = Loaned();
                     IntPtr bytes = OwnedBytes(payload);
-                    try { Check(ZenohNative.z_put(Loaned(), keyexpr.Loaned, bytes, IntPtr.Zero), "z_put " + key); }
+                    // z_put moves (consumes) the bytes whatever it returns; the buffer that held them is ours.
+                    try { Check(ZenohNative.z_put(loaned, keyexpr.Loaned, bytes, IntPtr.Zero), "z_put " + key); }
                     finally { Marshal.FreeHGlobal(bytes); }
                 }
             }
@@ -67,24 +72,20 @@ namespace Bcssn.Sim.Transport
         {
             lock (gate)
             {
-                var context = GCHandle.Alloc(new SampleSink(key, onSample));
-                var closure = new ZenohNative.Closure
-                {
-                    Context = GCHandle.ToIntPtr(context),
-                    Call = Marshal.GetFunctionPointerForDelegate(OnSampleDelegate),
-                    Drop = Marshal.GetFunctionPointerForDelegate(OnDropDelegate),
-                };
-                IntPtr subscriber = ZenohNative.Allocate();
                 using (var keyexpr = new ViewKeyexpr(key))
                 {
-                    int result = ZenohNative.z_declare_subscriber(Loaned(), subscriber, keyexpr.Loaned, ref closure, IntPtr.Zero);
+                    IntPtr loaned = Loaned();
+                    IntPtr subscriber = ZenohNative.Allocate();
+                    // The closure is moved into zenoh-c, which calls its drop (freeing the handle) even when declaring fails.
+                    ZenohNative.Closure closure = NewClosure(new SampleSink(key, onSample), OnSampleDelegate);
+                    int result = ZenohNative.z_declare_subscriber(loaned, subscriber, keyexpr.Loaned, ref closure, IntPtr.Zero);
                     if (result != 0)
                     {
                         Marshal.FreeHGlobal(subscriber);
                         throw new ZenohException("z_declare_subscriber " + key + " failed (" + result + ")");
                     }
+                    return Track(new NativeHandle(this, subscriber, ZenohNative.z_undeclare_subscriber));
                 }
-                return new NativeHandle(subscriber, handle => ZenohNative.z_undeclare_subscriber(handle));
             }
         }
 
@@ -94,26 +95,24 @@ namespace Bcssn.Sim.Transport
             var pending = new PendingQuery();
             lock (gate)
             {
-                var context = GCHandle.Alloc(pending);
-                var closure = new ZenohNative.Closure
+                using (var keyexpr = new ViewKeyexpr(key))
                 {
-                    Context = GCHandle.ToIntPtr(context),
-                    Call = Marshal.GetFunctionPointerForDelegate(OnReplyDelegate),
-                    Drop = Marshal.GetFunctionPointerForDelegate(OnDropDelegate),
-                };
-                IntPtr options = ZenohNative.Allocate();
-                IntPtr bytes = OwnedBytes(payload);
-                try
-                {
-                    ZenohNative.z_get_options_default(options);
-                    Marshal.WriteIntPtr(options, ZenohNative.GetOptionsPayloadOffset, bytes);
-                    using (var keyexpr = new ViewKeyexpr(key))
-                        Check(ZenohNative.z_get(Loaned(), keyexpr.Loaned, "", ref closure, options), "z_get " + key);
-                }
-                finally
-                {
-                    Marshal.FreeHGlobal(options);
-                    Marshal.FreeHGlobal(bytes);
+                    IntPtr loaned = Loaned();
+                    IntPtr options = ZenohNative.Allocate();
+                    IntPtr bytes = OwnedBytes(payload);
+                    try
+                    {
+                        ZenohNative.z_get_options_default(options);
+                        // z_get moves the payload out of the options and the closure out of `closure` (its drop ends the query).
+                        Marshal.WriteIntPtr(options, ZenohNative.GetOptionsPayloadOffset, bytes);
+                        ZenohNative.Closure closure = NewClosure(pending, OnReplyDelegate);
+                        Check(ZenohNative.z_get(loaned, keyexpr.Loaned, "", ref closure, options), "z_get " + key);
+                    }
+                    finally
+                    {
+                        Marshal.FreeHGlobal(options);
+                        Marshal.FreeHGlobal(bytes);
+                    }
                 }
             }
             return pending.Wait(timeout);
@@ -124,26 +123,29 @@ namespace Bcssn.Sim.Transport
         {
             lock (gate)
             {
-                IntPtr token = ZenohNative.Allocate();
                 using (var keyexpr = new ViewKeyexpr(key))
                 {
-                    int result = ZenohNative.z_liveliness_declare_token(Loaned(), token, keyexpr.Loaned, IntPtr.Zero);
+                    IntPtr loaned = Loaned();
+                    IntPtr token = ZenohNative.Allocate();
+                    int result = ZenohNative.z_liveliness_declare_token(loaned, token, keyexpr.Loaned, IntPtr.Zero);
                     if (result != 0)
                     {
                         Marshal.FreeHGlobal(token);
                         throw new ZenohException("z_liveliness_declare_token " + key + " failed (" + result + ")");
                     }
+                    return Track(new NativeHandle(this, token, ZenohNative.z_liveliness_undeclare_token));
                 }
-                return new NativeHandle(token, handle => ZenohNative.z_liveliness_undeclare_token(handle));
             }
         }
 
-        /// <summary>Closes the session (undeclaring whatever is still declared).</summary>
+        /// <summary>Undeclares whatever is still declared, then closes the session. Later calls do nothing.</summary>
         public void Dispose()
         {
             lock (gate)
             {
                 if (session == IntPtr.Zero) return;
+                foreach (NativeHandle declaration in new List<NativeHandle>(declarations)) declaration.Undeclare();
+                declarations.Clear();
                 ZenohNative.z_close(ZenohNative.z_session_loan_mut(session), IntPtr.Zero);
                 ZenohNative.z_session_drop(session);
                 Marshal.FreeHGlobal(session);
@@ -151,10 +153,44 @@ namespace Bcssn.Sim.Transport
             }
         }
 
+        /// <summary>
+        /// Stops zenoh-c's runtime (its threads end). Call it once, as the process ends, after every transport is
+        /// disposed; zenoh cannot be used again in this process. Without it a mono process hangs on exit: at shutdown
+        /// mono aborts every thread it knows and waits for each, and a Zenoh thread becomes known to mono by running a
+        /// callback, then blocks in native code forever. Never in the Unity editor (it keeps one process for many plays).
+        /// </summary>
+        public static void StopRuntime() { ZenohNative.zc_stop_z_runtime(); }
+
+        private NativeHandle Track(NativeHandle handle)
+        {
+            declarations.Add(handle);
+            return handle;
+        }
+
+        /// <summary>Undeclares <paramref name="handle"/> unless the session has already closed (and undeclared it).</summary>
+        private void Release(NativeHandle handle)
+        {
+            lock (gate)
+            {
+                if (declarations.Remove(handle)) handle.Undeclare();
+            }
+        }
+
         private IntPtr Loaned()
         {
             if (session == IntPtr.Zero) throw new ObjectDisposedException("ZenohTransport");
             return ZenohNative.z_session_loan(session);
+        }
+
+        /// <summary>A zenoh-c closure whose context is a GC handle on <paramref name="target"/>, freed by <see cref="OnDrop"/>.</summary>
+        private static ZenohNative.Closure NewClosure(object target, Delegate call)
+        {
+            return new ZenohNative.Closure
+            {
+                Context = GCHandle.ToIntPtr(GCHandle.Alloc(target)),
+                Call = Marshal.GetFunctionPointerForDelegate(call),
+                Drop = Marshal.GetFunctionPointerForDelegate(OnDropDelegate),
+            };
         }
 
         private static IntPtr OwnedBytes(byte[] payload)
@@ -256,24 +292,29 @@ namespace Bcssn.Sim.Transport
             }
         }
 
-        /// <summary>A declared subscriber or token: undeclared (moved) and freed on dispose.</summary>
+        /// <summary>A declared subscriber or token: undeclared (moved) and freed once, by its own dispose or the session's.</summary>
         private sealed class NativeHandle : IDisposable
         {
-            private IntPtr owned;
+            private readonly ZenohTransport owner;
             private readonly Func<IntPtr, sbyte> undeclare;
+            private IntPtr owned;
 
-            public NativeHandle(IntPtr owned, Func<IntPtr, sbyte> undeclare)
+            public NativeHandle(ZenohTransport owner, IntPtr owned, Func<IntPtr, sbyte> undeclare)
             {
+                this.owner = owner;
                 this.owned = owned;
                 this.undeclare = undeclare;
             }
 
-            public void Dispose()
+            public void Dispose() { owner.Release(this); }
+
+            /// <summary>Called under the transport's gate while its session is open.</summary>
+            public void Undeclare()
             {
-                IntPtr handle = Interlocked.Exchange(ref owned, IntPtr.Zero);
-                if (handle == IntPtr.Zero) return;
-                undeclare(handle);
-                Marshal.FreeHGlobal(handle);
+                if (owned == IntPtr.Zero) return;
+                undeclare(owned);
+                Marshal.FreeHGlobal(owned);
+                owned = IntPtr.Zero;
             }
         }
 
@@ -287,21 +328,33 @@ namespace Bcssn.Sim.Transport
         /// <summary>The first reply of one query, or the end of the query (all replies in / no queryable / zenoh timeout).</summary>
         private sealed class PendingQuery
         {
-            private readonly ManualResetEvent done = new ManualResetEvent(false);
             private byte[] reply;
+            private bool done;
 
             public void Offer(byte[] payload)
             {
-                if (payload != null) Interlocked.CompareExchange(ref reply, payload, null);
-                done.Set();
+                lock (this)
+                {
+                    if (reply == null) reply = payload;
+                    done = true;
+                    Monitor.PulseAll(this);
+                }
             }
 
-            public void Finish() { done.Set(); }
+            public void Finish() { Offer(null); }
 
             public byte[] Wait(TimeSpan timeout)
             {
-                done.WaitOne(timeout);
-                return Volatile.Read(ref reply);
+                DateTime deadline = DateTime.UtcNow + timeout;
+                lock (this)
+                {
+                    while (!done)
+                    {
+                        TimeSpan left = deadline - DateTime.UtcNow;
+                        if (left <= TimeSpan.Zero || !Monitor.Wait(this, left)) break;
+                    }
+                    return reply;
+                }
             }
         }
     }

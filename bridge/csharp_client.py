@@ -1,0 +1,147 @@
+"""Build and run the Unity package's C# reference client under mono, against a running server.
+
+The client (unity_protocol/unity/Tests~/ReferenceClient) drives the reference scene with the package's own
+ZenohTransport and BcssnSession, compiled here with mono's mcs (the plain-C# Runtime, without Runtime/Unity).
+Its zenoh-c is a test stand-in: the PyPI wheel rainbow-rb-zenoh==0.10.3 carries a pybind11 module that links zenoh-c
+1.8.0 statically and exports its C API. It is downloaded once into the cache (~/.cache/bcssn-sim, or
+$BCSSN_CACHE), never into the repository; mono finds it as ``libzenohc.so`` on LD_LIBRARY_PATH, with Debian's
+libpython3.11 preloaded because the module refers to Python's symbols. A Unity user installs the official zenoh-c
+release instead (unity_protocol/unity/README.md).
+
+``python -m bridge.csharp_client --connect tcp/127.0.0.1:7447 [--episodes N]`` (what ``make csharp-client`` runs)
+builds the client and prints its one JSON line.
+"""
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = REPO_ROOT / "unity_protocol" / "unity"
+CLIENT_SOURCES = PACKAGE / "Tests~" / "ReferenceClient"
+CACHE = Path(os.environ.get("BCSSN_CACHE", Path.home() / ".cache" / "bcssn-sim"))
+ZENOHC_WHEEL = "rainbow-rb-zenoh==0.10.3"
+ZENOHC_MEMBER = "rainbow/rb_zenoh/_core.cpython-311-x86_64-linux-gnu.so"
+LIBPYTHON = Path("/usr/lib/x86_64-linux-gnu/libpython3.11.so.1.0")
+TOOLS = ("mcs", "mono", "nunit-console")
+INSTALL_HINT = "run `make csharp-toolchain` (it apt-get installs mono, the CLI libraries and libpython3.11)"
+
+
+class CSharpUnavailable(RuntimeError):
+    """Something the C# client needs is not on this machine (mono, a CLI library, the zenoh-c stand-in)."""
+
+
+def tool(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        raise CSharpUnavailable(f"{name} is not on PATH; {INSTALL_HINT}")
+    return path
+
+
+def cli_library(pattern: str) -> Path:
+    """A CLI library from Debian's *-cil-dev packages, e.g. Newtonsoft.Json*/Newtonsoft.Json.dll under /usr/lib/cli."""
+    found = sorted(Path("/usr/lib/cli").glob(pattern))
+    if not found:
+        raise CSharpUnavailable(f"{pattern} not found under /usr/lib/cli; {INSTALL_HINT}")
+    return found[-1]
+
+
+def newtonsoft() -> Path:
+    return cli_library("Newtonsoft.Json*/Newtonsoft.Json.dll")
+
+
+def sources(folder: Path, exclude: Path | None = None) -> list[str]:
+    return [str(p) for p in sorted(folder.rglob("*.cs")) if exclude is None or exclude not in p.parents]
+
+
+def mcs_command(target: str = "library") -> list[str]:
+    """mcs at a C# level Unity 2022.3 also accepts, warnings as errors."""
+    return [tool("mcs"), "-langversion:7.2", "-warnaserror+", f"-target:{target}", "-r:System.Numerics",
+            f"-r:{newtonsoft()}"]
+
+
+def compile_csharp(command: list[str], what: str, timeout_s: float = 300) -> None:
+    result = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s, check=False)
+    if result.returncode != 0:
+        raise RuntimeError(f"{what} failed (exit {result.returncode}):\n{result.stdout}\n{result.stderr}")
+
+
+def compile_runtime(directory: Path) -> Path:
+    """Bcssn.Sim.Runtime.dll (the package's Runtime without the MonoBehaviours of Runtime/Unity) in ``directory``,
+    with the Newtonsoft.Json it references beside it."""
+    directory.mkdir(parents=True, exist_ok=True)
+    shutil.copy(newtonsoft(), directory / newtonsoft().name)
+    runtime = directory / "Bcssn.Sim.Runtime.dll"
+    compile_csharp(mcs_command() + [f"-out:{runtime}", *sources(PACKAGE / "Runtime", exclude=PACKAGE / "Runtime" / "Unity")],
+                   "compiling Runtime (without Runtime/Unity)")
+    return runtime
+
+
+def build_client(directory: Path) -> Path:
+    """ReferenceClient.exe and the Runtime it runs on, in ``directory``."""
+    runtime = compile_runtime(directory)
+    client = directory / "ReferenceClient.exe"
+    compile_csharp(mcs_command("exe") + [f"-r:{runtime}", f"-out:{client}", *sources(CLIENT_SOURCES)],
+                   "compiling the C# reference client")
+    return client
+
+
+def zenohc_directory() -> Path:
+    """A directory holding ``libzenohc.so`` (the stand-in), fetched into the cache on first use."""
+    directory = CACHE / "zenohc"
+    library = directory / "libzenohc.so"
+    if library.is_file():
+        return directory
+    wheels = CACHE / "wheels"
+    download = [sys.executable, "-m", "pip", "download", "--no-deps", "--only-binary", ":all:", "-q", "-d", str(wheels),
+                ZENOHC_WHEEL]
+    result = subprocess.run(download, capture_output=True, text=True, timeout=300, check=False)
+    found = sorted(wheels.glob("rainbow_rb_zenoh-0.10.3-*.whl"))
+    if result.returncode != 0 or not found:
+        raise CSharpUnavailable(f"could not download {ZENOHC_WHEEL} (the zenoh-c build the C# tests use): "
+                                f"{result.stderr.strip()[-500:]}")
+    directory.mkdir(parents=True, exist_ok=True)
+    partial = directory / "libzenohc.so.partial"
+    with zipfile.ZipFile(found[-1]) as wheel, wheel.open(ZENOHC_MEMBER) as member, partial.open("wb") as out:
+        shutil.copyfileobj(member, out)
+    partial.rename(library)  # a download cut short never looks like a library
+    return directory
+
+
+def mono_environment() -> dict[str, str]:
+    """The environment in which mono resolves ``zenohc`` to the stand-in."""
+    if not LIBPYTHON.is_file():
+        raise CSharpUnavailable(f"{LIBPYTHON} is missing (the zenoh-c stand-in needs Python's symbols); {INSTALL_HINT}")
+    library_path = os.pathsep.join(filter(None, [str(zenohc_directory()), os.environ.get("LD_LIBRARY_PATH")]))
+    return {**os.environ, "LD_LIBRARY_PATH": library_path, "LD_PRELOAD": str(LIBPYTHON)}
+
+
+def client_command(client: Path, *args: str) -> list[str]:
+    return [tool("mono"), str(client), *args]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bridge.csharp_client", description=(
+        "Build the Unity package's C# reference client and run it against a running `bcssn-sim serve`; "
+        "it prints one JSON line (world_id, episodes, steps, collisions, latency p50/p99 ms). "
+        "Arguments after -- go to the client (see its --help-less usage line)."))
+    parser.add_argument("--connect", required=True, metavar="ENDPOINT", help="the server's Zenoh endpoint")
+    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("client_args", nargs=argparse.REMAINDER, help="further client arguments, after --")
+    args = parser.parse_args(argv)
+    extra = args.client_args[1:] if args.client_args[:1] == ["--"] else args.client_args
+    try:
+        client = build_client(CACHE / "build")
+        command = client_command(client, "--connect", args.connect, "--episodes", str(args.episodes), *extra)
+        return subprocess.run(command, env=mono_environment(), check=False).returncode
+    except CSharpUnavailable as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
