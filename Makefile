@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 # for the zenoh-c build the C# client loads in tests, see bridge/csharp_client.py).
 CSHARP_PACKAGES := mono-mcs mono-runtime libnewtonsoft-json-cil-dev libnunit-cil-dev nunit-console libpython3.11
 
-.PHONY: setup demo test csharp-toolchain csharp-client bench table
+.PHONY: setup demo test csharp-toolchain csharp-client bench bench-csharp table
 
 setup: $(VENV)/.installed
 
@@ -38,6 +38,10 @@ bench: setup
 	$(BIN)/python bench/bench_models.py --json out/bench_models.json
 	$(BIN)/python bench/bench_closed_loop.py --json out/bench_closed_loop.json
 	$(BIN)/python bench/bench_recording.py --json out/bench_recording.json
+
+# Lockstep round trip of the Unity package's C# client against the Python reference client (needs mono).
+bench-csharp: setup csharp-toolchain
+	$(BIN)/python bench/bench_csharp_client.py --json out/bench_csharp_client.json
 
 # The paper's Table 1 on our worlds: expert data (perturbed), every network trained with the same data
 # and the same budget (TABLE_MINUTES of one CPU thread each, two trainings at a time on two cores),

@@ -38,7 +38,9 @@ def client(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     """The built client and the environment mono runs it in, or a skip saying what is missing."""
     try:
         exe = csharp.build_client(tmp_path_factory.mktemp("csharp"))
-        return exe, csharp.mono_environment()
+        # A 64 KiB nursery makes mono collect (and move young objects) every few steps: a delegate, closure or
+        # buffer that zenoh-c still used after the GC could free or move it would crash these tests.
+        return exe, {**csharp.mono_environment(), "MONO_GC_PARAMS": "nursery-size=64k"}
     except csharp.CSharpUnavailable as exc:
         if under_ci():
             pytest.fail(f"{exc}; CI must run the C# end-to-end tests")

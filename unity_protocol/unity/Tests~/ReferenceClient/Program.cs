@@ -77,7 +77,7 @@ namespace Bcssn.Sim.ReferenceClient
                         double elapsedMs = clock.Elapsed.TotalMilliseconds;
                         if (result.IsFallback) fallbacks++;
                         else if (options.Mode == SteppingMode.Lockstep) latenciesMs.Add(elapsedMs);
-                        events.Write("step", StepFields(episode, world.Steps - 1, result));
+                        events.Write("step", StepFields(episode, world.Steps - 1, result) + ",\"elapsed_ms\":" + Number(elapsedMs));
                         if (actions != null) actions.WriteLine("{" + StepFields(episode, world.Steps - 1, result) + "," + Trajectory(result.Action) + "}");
                         if (options.RealTime) Thread.Sleep(TimeSpan.FromSeconds(Math.Max(0.0, DtS - elapsedMs / 1000.0)));
                     }
