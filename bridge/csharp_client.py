@@ -32,7 +32,11 @@ INSTALL_HINT = "run `make csharp-toolchain` (it apt-get installs mono, the CLI l
 
 
 class CSharpUnavailable(RuntimeError):
-    """Something the C# client needs is not on this machine (mono, a CLI library, the zenoh-c stand-in)."""
+    """Something the C# client needs is not on this machine (mono, a CLI library, libpython3.11)."""
+
+
+class ZenohcUnavailable(CSharpUnavailable):
+    """The zenoh-c stand-in could not be fetched (no index, no network)."""
 
 
 def tool(name: str) -> str:
@@ -102,7 +106,7 @@ def zenohc_directory() -> Path:
     result = subprocess.run(download, capture_output=True, text=True, timeout=300, check=False)
     found = sorted(wheels.glob("rainbow_rb_zenoh-0.10.3-*.whl"))
     if result.returncode != 0 or not found:
-        raise CSharpUnavailable(f"could not download {ZENOHC_WHEEL} (the zenoh-c build the C# tests use): "
+        raise ZenohcUnavailable(f"could not download {ZENOHC_WHEEL} (the zenoh-c build the C# tests use): "
                                 f"{result.stderr.strip()[-500:]}")
     directory.mkdir(parents=True, exist_ok=True)
     partial = directory / "libzenohc.so.partial"

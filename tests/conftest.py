@@ -15,6 +15,21 @@ def under_ci() -> bool:
     return os.environ.get("CI", "").lower() in ("1", "true")
 
 
+def require_csharp(probe):
+    """``probe()`` (which looks for part of the C# toolchain), or a test failure that says what to install.
+    BCSSN_SKIP_CSHARP=1 skips instead, except under CI, where the C# tests must run."""
+    from bridge.csharp_client import CSharpUnavailable
+
+    if os.environ.get("BCSSN_SKIP_CSHARP") == "1":
+        if under_ci():
+            pytest.fail("BCSSN_SKIP_CSHARP=1 is refused under CI: the C# tests must run there")
+        pytest.skip("BCSSN_SKIP_CSHARP=1: C# tests skipped")
+    try:
+        return probe()
+    except CSharpUnavailable as exc:
+        pytest.fail(f"{exc} (or set BCSSN_SKIP_CSHARP=1 to skip the C# tests)")
+
+
 @pytest.fixture(scope="session")
 def l5kit_sample_path() -> Path:
     """Path of the real one-scene l5kit zarr. Where it is not on the machine the test skips, except under

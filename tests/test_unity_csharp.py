@@ -21,30 +21,17 @@ import numpy as np
 import pytest
 
 from bridge import csharp_client as csharp
-from bridge.csharp_client import CSharpUnavailable
 from bridge.unity_client import UnityAgent, UnityBody, UnityLane, agent_box, ego_state, lane
-from conftest import under_ci
+from conftest import require_csharp
 from unity_protocol.codec import encode
 from unity_protocol.messages import AgentLabel, MapMessage, Observation
 
 GOLDEN = Path(__file__).resolve().parents[1] / "unity_protocol" / "golden"
 
 
-def _available(probe):
-    """``probe()``, or a skip (a failure under CI, or for a refused BCSSN_SKIP_CSHARP) saying what is missing."""
-    if os.environ.get("BCSSN_SKIP_CSHARP") == "1":
-        if under_ci():
-            pytest.fail("BCSSN_SKIP_CSHARP=1 is refused under CI: the C# tests must run there")
-        pytest.skip("BCSSN_SKIP_CSHARP=1: C# tests skipped")
-    try:
-        return probe()
-    except CSharpUnavailable as exc:
-        pytest.fail(f"{exc} (or set BCSSN_SKIP_CSHARP=1 to skip the C# tests)")
-
-
 @pytest.fixture(scope="module")
 def toolchain() -> dict[str, str]:
-    return _available(lambda: {name: csharp.tool(name) for name in csharp.TOOLS})
+    return require_csharp(lambda: {name: csharp.tool(name) for name in csharp.TOOLS})
 
 
 def _write_reference_client_bytes(directory: Path) -> None:
@@ -68,7 +55,7 @@ def _write_reference_client_bytes(directory: Path) -> None:
 
 
 def test_csharp_package_tests_pass(toolchain: dict[str, str], tmp_path: Path) -> None:
-    nunit = _available(lambda: csharp.cli_library("nunit.framework*/nunit.framework.dll"))
+    nunit = require_csharp(lambda: csharp.cli_library("nunit.framework*/nunit.framework.dll"))
     shutil.copy(nunit, tmp_path / nunit.name)
     runtime = csharp.compile_runtime(tmp_path)
     tests = tmp_path / "Bcssn.Sim.Tests.dll"

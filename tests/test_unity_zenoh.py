@@ -24,7 +24,7 @@ import pytest
 from bridge import csharp_client as csharp
 from bridge.client import WorldClient
 from bridge.unity_client import ReferenceScene, UnityReferenceClient
-from conftest import under_ci
+from conftest import require_csharp, under_ci
 from server.closed_loop import cli_command, free_endpoint
 from unity_protocol.messages import VehicleParams, WorldHello
 
@@ -35,16 +35,19 @@ FULL_BRAKE_N = VehicleParams().max_brake_force_n
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory) -> tuple[Path, dict[str, str]]:
-    """The built client and the environment mono runs it in, or a skip saying what is missing."""
+    """The built client and the environment mono runs it in. A missing toolchain fails as in test_unity_csharp.py;
+    a zenoh-c stand-in that cannot be fetched skips, saying so (fails under CI)."""
+    exe = require_csharp(lambda: csharp.build_client(tmp_path_factory.mktemp("csharp")))
     try:
-        exe = csharp.build_client(tmp_path_factory.mktemp("csharp"))
-        # A 64 KiB nursery makes mono collect (and move young objects) every few steps: a delegate, closure or
-        # buffer that zenoh-c still used after the GC could free or move it would crash these tests.
-        return exe, {**csharp.mono_environment(), "MONO_GC_PARAMS": "nursery-size=64k"}
-    except csharp.CSharpUnavailable as exc:
+        csharp.zenohc_directory()
+    except csharp.ZenohcUnavailable as exc:
         if under_ci():
             pytest.fail(f"{exc}; CI must run the C# end-to-end tests")
         pytest.skip(str(exc))
+    environment = require_csharp(csharp.mono_environment)
+    # A 64 KiB nursery makes mono collect (and move young objects) every few steps: a delegate, closure or
+    # buffer that zenoh-c still used after the GC could free or move it would crash these tests.
+    return exe, {**environment, "MONO_GC_PARAMS": "nursery-size=64k"}
 
 
 @pytest.fixture
