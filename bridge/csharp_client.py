@@ -17,7 +17,9 @@ import os
 import shutil
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -92,6 +94,46 @@ def build_client(directory: Path) -> Path:
     compile_csharp(mcs_command("exe") + [f"-r:{runtime}", f"-out:{client}", *sources(CLIENT_SOURCES)],
                    "compiling the C# reference client")
     return client
+
+
+def compile_nunit_tests(runtime: Path, folder: Path, name: str) -> Path:
+    """An NUnit test assembly of the sources in ``folder`` against ``runtime``, beside it, with nunit.framework."""
+    nunit = cli_library("nunit.framework*/nunit.framework.dll")
+    shutil.copy(nunit, runtime.parent / nunit.name)
+    tests = runtime.parent / f"{name}.dll"
+    compile_csharp(mcs_command() + [f"-r:{runtime}", f"-r:{nunit}", f"-out:{tests}", *sources(folder)], f"compiling {name}")
+    return tests
+
+
+@dataclass(frozen=True)
+class NUnitResult:
+    """What nunit-console reported: counts from its XML report, its exit status and output."""
+
+    total: int
+    failures: int
+    errors: int
+    ignored: int
+    returncode: int
+    output: str
+
+    @property
+    def passed(self) -> bool:
+        return self.returncode == 0 and self.failures == 0 and self.errors == 0 and self.ignored == 0
+
+
+def run_nunit(tests: Path, env: dict[str, str], timeout_s: float = 300) -> NUnitResult:
+    """Run an NUnit 2.6 assembly with nunit-console (in its folder)."""
+    report = tests.with_suffix(".xml")
+    command = [tool("nunit-console"), "-nologo", "-noshadow", f"-xml={report}", str(tests)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s, cwd=tests.parent, env=env,
+                            check=False)
+    output = f"{result.stdout}\n{result.stderr}"
+    try:
+        counts = ET.parse(report).getroot().attrib
+    except (OSError, ET.ParseError) as exc:
+        raise RuntimeError(f"NUnit wrote no readable report ({exc}; exit {result.returncode}):\n{output}") from exc
+    return NUnitResult(*(int(counts[key]) for key in ("total", "failures", "errors", "ignored")),
+                       returncode=result.returncode, output=output)
 
 
 def zenohc_directory() -> Path:

@@ -12,9 +12,6 @@ Needs Debian's mono-mcs, mono-runtime, libnewtonsoft-json-cil-dev, libnunit-cil-
 """
 
 import os
-import shutil
-import subprocess
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -55,27 +52,13 @@ def _write_reference_client_bytes(directory: Path) -> None:
 
 
 def test_csharp_package_tests_pass(toolchain: dict[str, str], tmp_path: Path) -> None:
-    nunit = require_csharp(lambda: csharp.cli_library("nunit.framework*/nunit.framework.dll"))
-    shutil.copy(nunit, tmp_path / nunit.name)
     runtime = csharp.compile_runtime(tmp_path)
-    tests = tmp_path / "Bcssn.Sim.Tests.dll"
-    csharp.compile_csharp(csharp.mcs_command() + [f"-r:{runtime}", f"-r:{nunit}", f"-out:{tests}",
-                                                  *csharp.sources(csharp.PACKAGE / "Tests")], "compiling Tests")
-
-    report = tmp_path / "TestResult.xml"
+    tests = require_csharp(lambda: csharp.compile_nunit_tests(runtime, csharp.PACKAGE / "Tests", "Bcssn.Sim.Tests"))
     _write_reference_client_bytes(tmp_path / "reference")
     env = {**os.environ, "BCSSN_GOLDEN_DIR": str(GOLDEN), "BCSSN_REFERENCE_DIR": str(tmp_path / "reference")}
-    command = [toolchain["nunit-console"], "-nologo", "-noshadow", f"-xml={report}", str(tests)]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env, check=False)
-    assert report.is_file(), f"NUnit wrote no report (exit {result.returncode}):\n{result.stdout}\n{result.stderr}"
-    try:
-        summary = ET.parse(report).getroot().attrib
-    except ET.ParseError as exc:
-        pytest.fail(f"NUnit's report is unreadable ({exc}); its output:\n{result.stdout}\n{result.stderr}")
-    total, failures, errors, ignored = (int(summary[key]) for key in ("total", "failures", "errors", "ignored"))
-    passed = result.returncode == 0 and failures == 0 and errors == 0 and ignored == 0
-    assert passed, f"C# tests failed:\n{result.stdout}\n{result.stderr}"
-    assert total >= 100, f"only {total} C# tests ran; the package's tests went missing:\n{result.stdout}"
+    result = csharp.run_nunit(tests, env)
+    assert result.passed, f"C# tests failed:\n{result.output}"
+    assert result.total >= 100, f"only {result.total} C# tests ran; the package's tests went missing:\n{result.output}"
 
 
 def test_monobehaviours_compile_against_the_unity_api(toolchain: dict[str, str], tmp_path: Path) -> None:

@@ -100,6 +100,17 @@ def run_client(client: tuple[Path, dict[str, str]], *args: str) -> tuple[int, di
     return result.returncode, json.loads(lines[-1]), [json.loads(line) for line in result.stderr.splitlines()]
 
 
+def test_the_transport_through_a_real_router(client, endpoint):
+    """Tests~/Zenoh (NUnit): a fragmented 1 MiB payload arrives whole, the handshake query, a query nobody answers,
+    declarations that outlive their transport, invalid keys refused without harm."""
+    exe, env = client
+    tests = csharp.compile_nunit_tests(exe.parent / "Bcssn.Sim.Runtime.dll", csharp.PACKAGE / "Tests~" / "Zenoh",
+                                       "Bcssn.Sim.ZenohTests")
+    with serving(endpoint):
+        result = csharp.run_nunit(tests, {**env, "BCSSN_ZENOH_ENDPOINT": endpoint})
+    assert result.passed and result.total == 5, f"C# transport tests failed:\n{result.output}"
+
+
 def steps_of(events: list[dict]) -> list[dict]:
     return [e for e in events if e["event"] == "step"]
 
