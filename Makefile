@@ -28,7 +28,7 @@ csharp-toolchain:
 CONNECT ?= tcp/127.0.0.1:7447
 EPISODES ?= 1
 csharp-client: setup csharp-toolchain
-	@$(BIN)/python -m bridge.csharp_client --connect $(CONNECT) --episodes $(EPISODES)
+	@$(BIN)/python -m bridge.csharp_client --connect $(CONNECT) --episodes $(EPISODES) -- $(ARGS)
 
 test: setup csharp-toolchain
 	$(BIN)/python -m pytest $(ARGS)
