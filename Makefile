@@ -2,10 +2,11 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-# Debian packages for the Unity package's C# tests (compiled with mono's mcs, NUnit, Newtonsoft.Json).
-CSHARP_PACKAGES := mono-mcs mono-runtime libnewtonsoft-json-cil-dev libnunit-cil-dev nunit-console
+# Debian packages for the Unity package's C# tests (compiled with mono's mcs, NUnit, Newtonsoft.Json; libpython3.11
+# for the zenoh-c build the C# client loads in tests, see bridge/csharp_client.py).
+CSHARP_PACKAGES := mono-mcs mono-runtime libnewtonsoft-json-cil-dev libnunit-cil-dev nunit-console libpython3.11
 
-.PHONY: setup demo test csharp-toolchain bench table
+.PHONY: setup demo test csharp-toolchain csharp-client bench bench-csharp table
 
 setup: $(VENV)/.installed
 
@@ -23,6 +24,12 @@ csharp-toolchain:
 	@dpkg -s $(CSHARP_PACKAGES) >/dev/null 2>&1 \
 	  || (apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $(CSHARP_PACKAGES))
 
+# The Unity package's C# reference client against a running server: make csharp-client CONNECT=tcp/127.0.0.1:7447
+CONNECT ?= tcp/127.0.0.1:7447
+EPISODES ?= 1
+csharp-client: setup csharp-toolchain
+	@$(BIN)/python -m bridge.csharp_client --connect $(CONNECT) --episodes $(EPISODES) -- $(ARGS)
+
 test: setup csharp-toolchain
 	$(BIN)/python -m pytest $(ARGS)
 
@@ -31,6 +38,10 @@ bench: setup
 	$(BIN)/python bench/bench_models.py --json out/bench_models.json
 	$(BIN)/python bench/bench_closed_loop.py --json out/bench_closed_loop.json
 	$(BIN)/python bench/bench_recording.py --json out/bench_recording.json
+
+# Lockstep round trip of the Unity package's C# client against the Python reference client (needs mono).
+bench-csharp: setup csharp-toolchain
+	$(BIN)/python bench/bench_csharp_client.py --json out/bench_csharp_client.json
 
 # The paper's Table 1 on our worlds: expert data (perturbed), every network trained with the same data
 # and the same budget (TABLE_MINUTES of one CPU thread each, two trainings at a time on two cores),
