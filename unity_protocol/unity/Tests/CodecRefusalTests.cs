@@ -114,7 +114,7 @@ namespace Bcssn.Sim.Tests
         {
             byte[] bytes = Codec.Encode(new ErrorMessage { WorldId = "w", Code = ErrorCode.Internal, Text = "boom" });
             string header = Encoding.UTF8.GetString(bytes, 8, bytes.Length - 8);
-            Assert.AreEqual("{\"type\":\"error\",\"body\":{\"protocol_version\":\"1.0.0\",\"world_id\":\"w\",\"code\":\"internal\",\"message\":\"boom\"},\"arrays\":[]}", header);
+            Assert.AreEqual("{\"type\":\"error\",\"body\":{\"protocol_version\":\"" + WireVersion.Current + "\",\"world_id\":\"w\",\"code\":\"internal\",\"message\":\"boom\"},\"arrays\":[]}", header);
         }
 
         [Test]

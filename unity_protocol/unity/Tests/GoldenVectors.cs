@@ -37,8 +37,18 @@ namespace Bcssn.Sim.Tests
             return Path.GetFullPath(Path.Combine(Path.GetDirectoryName(thisFile), "..", "..", "golden"));
         }
 
+        /// <summary>The golden vectors are a 1.0.0 sender's bytes: every later 1.x reads them unchanged.</summary>
+        public const string Version = "1.0.0";
+
         /// <summary>The message golden/{name}.bin holds, built in C#.</summary>
         public static Message Build(string name)
+        {
+            Message message = BuildCurrent(name);
+            message.ProtocolVersion = Version;
+            return message;
+        }
+
+        private static Message BuildCurrent(string name)
         {
             switch (name)
             {

@@ -19,6 +19,8 @@ namespace Bcssn.Sim.Protocol
         UnknownWorld,
         /// <summary>The planner needs a map and none was sent for this episode.</summary>
         NoMap,
+        /// <summary>Another live session already holds this world id (since 1.1).</summary>
+        WorldExists,
         /// <summary>The server failed; the world may retry.</summary>
         Internal,
     }

@@ -46,6 +46,8 @@ namespace Bcssn.Sim.Transport
         }
 
         [DllImport(Library, CallingConvention = CallingConvention.Cdecl)] public static extern sbyte z_config_default(IntPtr ownedConfig);
+        [DllImport(Library, CallingConvention = CallingConvention.Cdecl, CharSet = CharSet.Ansi)]
+        public static extern sbyte zc_config_from_file(IntPtr ownedConfig, string path);
         [DllImport(Library, CallingConvention = CallingConvention.Cdecl)] public static extern IntPtr z_config_loan_mut(IntPtr ownedConfig);
         [DllImport(Library, CallingConvention = CallingConvention.Cdecl, CharSet = CharSet.Ansi)]
         public static extern sbyte zc_config_insert_json5(IntPtr loanedConfig, string key, string value);

@@ -26,16 +26,34 @@ namespace Bcssn.Sim.Transport
         /// <summary>Opens the session; <paramref name="endpoints"/> like "tcp/127.0.0.1:7447".</summary>
         /// <exception cref="ZenohException">The configuration was refused or no session could be opened.</exception>
         /// <exception cref="DllNotFoundException">libzenohc is not installed.</exception>
-        public ZenohTransport(params string[] endpoints)
+        public ZenohTransport(params string[] endpoints) : this(null, endpoints)
+        {
+        }
+
+        /// <summary>Opens the session on a Zenoh JSON5 config file (TLS, user/password: what `bcssn-sim secure-setup`
+        /// writes for a world), with client mode and no multicast laid over it; <paramref name="endpoints"/>, when
+        /// any are given, replace the file's.</summary>
+        public static ZenohTransport FromConfigFile(string configFile, params string[] endpoints)
+        {
+            if (configFile == null) throw new ArgumentNullException(nameof(configFile));
+            return new ZenohTransport(configFile, endpoints);
+        }
+
+        private ZenohTransport(string configFile, string[] endpoints)
         {
             IntPtr config = ZenohNative.Allocate();
             try
             {
-                Check(ZenohNative.z_config_default(config), "z_config_default");
+                if (configFile != null)
+                    Check(ZenohNative.zc_config_from_file(config, configFile), "zc_config_from_file " + configFile);
+                else
+                    Check(ZenohNative.z_config_default(config), "z_config_default");
                 IntPtr loaned = ZenohNative.z_config_loan_mut(config);
                 Check(ZenohNative.zc_config_insert_json5(loaned, "mode", "\"client\""), "config mode");
                 Check(ZenohNative.zc_config_insert_json5(loaned, "scouting/multicast/enabled", "false"), "config scouting");
-                Check(ZenohNative.zc_config_insert_json5(loaned, "connect/endpoints", JsonList(endpoints)), "config connect/endpoints");
+                Check(ZenohNative.zc_config_insert_json5(loaned, "transport/shared_memory/enabled", "false"), "config shared memory");
+                if (configFile == null || endpoints.Length > 0)
+                    Check(ZenohNative.zc_config_insert_json5(loaned, "connect/endpoints", JsonList(endpoints)), "config connect/endpoints");
                 session = ZenohNative.Allocate();
                 int result = ZenohNative.z_open(session, config, IntPtr.Zero);
                 if (result != 0)
