@@ -64,6 +64,7 @@ class WorldClient:
         self.server_info: ServerInfo | None = None
         self.server_id: str | None = None  # None: the unscoped (1.0) keys
         self.errors: deque[ErrorMessage] = deque(maxlen=1000)  # the latest refusals on the error key
+        self.unanswered = 0  # requests that got no reply (and were sent again after a new handshake)
         self._map: MapMessage | None = None
         self._session: zenoh.Session | None = None
         self._entities: list = []
@@ -185,6 +186,8 @@ class WorldClient:
             reply = None if self._server_lost.is_set() else self._query_once(self._key(leaf), message)
             if isinstance(reply, expected):
                 return reply
+            if reply is None:
+                self.unanswered += 1
             if isinstance(reply, ErrorMessage) and not self._recoverable(reply, message):
                 raise ProtocolError(reply.code, reply.message, reply.field)
             if time.monotonic() > deadline:
