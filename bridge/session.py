@@ -53,6 +53,7 @@ def open_session(mode: str, listen: list[str] | None = None, connect: list[str] 
     non-daemon thread that lives as long as the session, so a process that forgot one (a CLI failing
     with an exception) would hang at exit instead of exiting.
     """
+    zenoh.try_init_log_from_env()  # RUST_LOG=zenoh=debug shows what Zenoh itself does (ACL denials need trace)
     session = zenoh.open(zenoh_config(mode, listen, connect, config_file))
     _OPEN_SESSIONS[:] = [s for s in _OPEN_SESSIONS if not s.is_closed()]
     _OPEN_SESSIONS.append(session)
