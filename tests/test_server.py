@@ -74,7 +74,8 @@ def test_lockstep_steps_return_actions_that_follow_the_plan(server, endpoint):
             assert [round(w.x_m, 6) for w in action.trajectory_ego] == pytest.approx([1.0 * (i + 1) for i in range(12)])
             assert action.trajectory_world[0].x_m == pytest.approx(1.0 * step + 1.0)
             assert action.controls.brake_force_n == pytest.approx(0.0, abs=50.0)
-    assert server.worlds.get("w1") is None or server.worlds.get("w1").steps == 5
+        assert server.worlds.get("w1").steps == 5
+    assert server.stats().steps_by_world == {"w1": 5}
 
 
 def test_streaming_latest_observation_wins_and_actions_come_back(server, endpoint):
@@ -200,7 +201,7 @@ def test_every_bad_message_gets_its_typed_error_while_a_good_world_is_served(end
                 sub.undeclare()
                 session.close()
             assert good.step(observation("good", 99)).step == 99
-        assert server.worlds.get("bad") is None or server.worlds.get("bad").errors >= 7
+            assert server.worlds.get("bad").errors >= 7
 
 
 def test_a_major_version_mismatch_is_refused_at_the_handshake(server, endpoint):

@@ -54,7 +54,8 @@ def test_a_full_episode_in_unity_frame(endpoint):
             miles = float(world.ego.position[2]) / 1609.344
             world.client.end_episode(EpisodeEnd(world_id="unity-ref", episode_id=0, scenario="unity-straight", seed=0,
                                                 steps=steps, miles=miles))
-        assert server.worlds.get("unity-ref") is None or server.worlds.get("unity-ref").steps == steps
+            assert server.worlds.get("unity-ref").steps == steps
+        assert server.stats().steps_by_world == {"unity-ref": steps}
     assert world.fallbacks == 0
     # constant velocity at 10 m/s along Unity +Z for 6 s, in the lane, heading unchanged
     assert world.ego.position[2] == pytest.approx(10.0 * DT_S * steps, rel=0.02)
