@@ -13,6 +13,7 @@ world's step is refused for that world alone. If the loop itself cannot go on, `
 import logging
 import os
 import queue
+from collections import deque
 import socket
 import threading
 import time
@@ -125,8 +126,9 @@ class Server:
         self.recorder = _background(recorder)
         self.pipeline = PlanningPipeline(planner, reference=reference_planner)
         self.worlds = WorldRegistry(idle_timeout_s=settings.idle_timeout_s)
-        self.batch_sizes: list[int] = []
-        self.displacements_m: list[tuple[float, float]] = []
+        self.batch_sizes: deque[int] = deque(maxlen=10_000)  # the latest batches; totals below cover them all
+        self._batches, self._planned = 0, 0
+        self._displacement_sums_m, self._steps_compared = np.zeros(2), 0
         self.refusals: dict[str, int] = {}
         self.failure: BaseException | None = None
         self._refusal_log = _RefusalLog()
@@ -203,10 +205,11 @@ class Server:
     def stats(self) -> "ServerStats":
         """Figures only the server sees: batching, the worlds it served, refusals, and ADE/FDE when a reference
         planner runs."""
-        ade, fde = (np.mean(self.displacements_m, axis=0) if self.displacements_m else (float("nan"),) * 2)
-        return ServerStats(server_id=self.server_id, planner=self.planner.name, batches=len(self.batch_sizes),
-                           mean_batch_size=float(np.mean(self.batch_sizes)) if self.batch_sizes else 0.0,
-                           ade_m=float(ade), fde_m=float(fde), steps_compared=len(self.displacements_m),
+        compared = self._steps_compared
+        ade, fde = self._displacement_sums_m / compared if compared else (float("nan"),) * 2
+        return ServerStats(server_id=self.server_id, planner=self.planner.name, batches=self._batches,
+                           mean_batch_size=self._planned / self._batches if self._batches else 0.0,
+                           ade_m=float(ade), fde_m=float(fde), steps_compared=compared,
                            steps_by_world=dict(self.worlds.served), refusals_by_code=dict(self.refusals))
 
     def info(self) -> ServerInfo:
@@ -363,6 +366,7 @@ class Server:
                     self._plan([p])
             return
         self.batch_sizes.append(len(pending))
+        self._batches, self._planned = self._batches + 1, self._planned + len(pending)
         for p, result in zip(pending, results):
             self._answer(p, result)
 
@@ -377,7 +381,8 @@ class Server:
             pending.state.steps += 1
             pending.state.controller_memory = result.controller_memory
         if result.displacement_m is not None:
-            self.displacements_m.append(result.displacement_m)
+            self._displacement_sums_m += result.displacement_m
+            self._steps_compared += 1
         if self.recorder is not None:
             self.recorder.log_step(pending.observation, result.action, result.raster, result.forces_n, result.scene,
                                    pending.road_map)

@@ -7,6 +7,7 @@ the first one is alive (``world_exists``).
 """
 
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 from dynamics import ControllerMemory
@@ -15,6 +16,8 @@ from server.perception import CameraTracker
 from unity_protocol.errors import ErrorCode, ProtocolError
 from unity_protocol.messages import WorldHello
 
+MAX_SERVED = 10_000
+"""World ids whose step counts the stats keep (the most recently served)."""
 MAPS_KEPT = 2
 """Maps of the latest episodes a world keeps: a late step of the previous episode still finds its map."""
 
@@ -45,7 +48,7 @@ class WorldRegistry:
         self.idle_timeout_s = idle_timeout_s
         self._worlds: dict[str, WorldState] = {}
         self._alive: set[str] = set()  # world ids whose liveliness token is declared now
-        self.served: dict[str, int] = {}  # every world id this server has planned for -> steps planned
+        self.served: OrderedDict[str, int] = OrderedDict()  # world id -> steps planned, the latest MAX_SERVED ids
 
     def __len__(self) -> int:
         return len(self._worlds)
@@ -92,6 +95,9 @@ class WorldRegistry:
 
     def count_step(self, world_id: str) -> None:
         self.served[world_id] = self.served.get(world_id, 0) + 1
+        self.served.move_to_end(world_id)
+        if len(self.served) > MAX_SERVED:  # world ids are the senders' choice: the table must not grow with them
+            self.served.popitem(last=False)
 
     def ids(self) -> list[str]:
         return sorted(self._worlds)
