@@ -1,0 +1,225 @@
+"""A safety layer for any planner (after SafetyNet, Vitelli et al. 2022): every plan is checked for
+collisions and physical feasibility, and a failing one is replaced by a rule-based fallback.
+
+Collisions: the ego's box along the plan (1.2 s) and then on at the plan's final speed and heading up
+to ``braking_horizon_s``, against every agent ahead of or beside the ego under two predictions —
+constant velocity in the world frame, and constant velocity in the route's curvilinear frame (agents
+follow the road's curves, as the expert predicts them) — boxes grown by ``margin_m``. Agents already
+overlapping the ego, or behind it, are not the plan's to avoid.
+
+Feasibility, for the vehicle in ``SafetyConfig.vehicle``: path curvature within the steering limit
+(tan(max_steer) / wheelbase), lateral acceleration v^2 kappa and braking within the tyres' friction
+(mu g), acceleration within the drive force, and jerk within ``max_jerk_mps3``; each with a tolerance,
+since a learned plan is noisy at 0.1 s.
+
+The fallback is the expert's longitudinal logic on the route (stay in lane, IDM brake to the safe
+speed); where that plan collides too, a straight stop at the tyres' limit. Decisions are kept per
+batch in ``last_decisions`` (for the action's metadata, the recording and eval's interventions).
+"""
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from model.planners.base import TRAJECTORY_DT_S, TRAJECTORY_STEPS, Planner, PlanningInput
+from model.planners.expert import ExpertPlanner, route_frame, to_route_frame
+from model.polyline import pose_at
+from model.scene import SceneFrame, ego_to_world
+from unity_protocol.messages import VehicleParams
+
+GRAVITY_MPS2 = 9.81
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Limits of the checks; units m, s, m/s^2, m/s^3."""
+
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    margin_m: float = 0.3  # added to every side of the agents' boxes
+    braking_horizon_s: float = 3.0
+    step_s: float = 0.1
+    max_jerk_mps3: float = 60.0  # physical, not comfort: a learned plan's 0.1 s differences are noisy
+    tolerance: float = 1.15  # a limit is exceeded when the plan asks more than tolerance x limit
+    min_speed_for_curvature_mps: float = 1.0  # below it, heading changes are manoeuvring, not curvature
+
+
+@dataclass(frozen=True)
+class SafetyDecision:
+    """What the layer did with one plan: ``passed`` or ``replaced``; why; the predicted time to collision."""
+
+    action: str
+    reason: str
+    ttc_s: float | None = None
+
+    @property
+    def intervened(self) -> bool:
+        return self.action == "replaced"
+
+
+class SafetyLayer:
+    """Wraps ``inner``; plans as it does, except that failing plans are replaced by the fallback."""
+
+    def __init__(self, inner: Planner, config: SafetyConfig | None = None) -> None:
+        self.inner = inner
+        self.config = config or SafetyConfig()
+        self.name = f"{inner.name}+safety"
+        self.needs_raster = inner.needs_raster
+        self.fallback = ExpertPlanner()
+        self.last_decisions: list[SafetyDecision] = []
+
+    def plan(self, batch: list[PlanningInput]) -> np.ndarray:
+        plans = np.array(self.inner.plan(batch), dtype=np.float64).reshape(len(batch), TRAJECTORY_STEPS, 3)
+        decisions = []
+        for i, item in enumerate(batch):
+            decision = check_plan(plans[i], item, self.config)
+            if decision.intervened:
+                plans[i] = self._fallback(item)
+            decisions.append(decision)
+        self.last_decisions = decisions
+        return plans
+
+    def _fallback(self, item: PlanningInput) -> np.ndarray:
+        try:
+            plan = self.fallback.plan([item])[0]
+        except ValueError:  # no lanes to follow
+            plan = None
+        if plan is None or collision_ttc_s(plan, item, self.config) is not None:
+            plan = emergency_stop(item.scene, self.config)
+        return plan
+
+
+def check_plan(plan: np.ndarray, item: PlanningInput, config: SafetyConfig) -> SafetyDecision:
+    """The verdict on one (12, 3) ego-frame plan."""
+    infeasible = feasibility_violation(plan, item.scene, config)
+    if infeasible is not None:
+        return SafetyDecision("replaced", f"infeasible: {infeasible}")
+    ttc = collision_ttc_s(plan, item, config)
+    if ttc is not None:
+        return SafetyDecision("replaced", "collision", ttc)
+    return SafetyDecision("passed", "ok")
+
+
+def feasibility_violation(plan: np.ndarray, scene: SceneFrame, config: SafetyConfig) -> str | None:
+    """The first limit the plan exceeds ('curvature', 'lateral acceleration', ...), or None."""
+    vehicle, dt, tol = config.vehicle, TRAJECTORY_DT_S, config.tolerance
+    points = np.vstack([[0.0, 0.0], plan[:, :2]])
+    steps = np.diff(points, axis=0)
+    distance = np.linalg.norm(steps, axis=1)
+    speeds = distance / dt
+    headings = np.unwrap(np.concatenate([[0.0], plan[:, 2]]))
+    moving = speeds > config.min_speed_for_curvature_mps
+    curvature = np.abs(np.diff(headings))[moving] / distance[moving]
+    max_curvature = np.tan(vehicle.max_steer_rad) / vehicle.wheelbase_m
+    friction = vehicle.tyre_friction * GRAVITY_MPS2
+    accel = np.diff(np.concatenate([[scene.ego_speed_mps], speeds])) / dt
+    if curvature.size and curvature.max() > tol * max_curvature:
+        return f"curvature {curvature.max():.3f} 1/m over the steering limit {max_curvature:.3f}"
+    if curvature.size and (speeds[moving] ** 2 * curvature).max() > tol * friction:
+        return "lateral acceleration over the tyres' friction"
+    if accel.min() < -tol * friction:
+        return f"braking {-accel.min():.1f} m/s^2 over the tyres' friction {friction:.1f}"
+    if accel.max() > tol * vehicle.max_drive_force_n / vehicle.mass_kg + 0.5:
+        return f"acceleration {accel.max():.1f} m/s^2 over what the drive force gives"
+    jerk = np.abs(np.diff(accel)) / dt
+    if jerk.size and jerk.max() > config.max_jerk_mps3:
+        return f"jerk {jerk.max():.0f} m/s^3"
+    return None
+
+
+def collision_ttc_s(plan: np.ndarray, item: PlanningInput, config: SafetyConfig) -> float | None:
+    """First time (s) the ego's box along ``plan`` (extended to the braking horizon) meets a predicted agent box."""
+    scene = item.scene
+    if len(scene.agents_xy_m) == 0:
+        return None
+    times, ego_xy, ego_yaw = _ego_path(plan, scene, config)
+    candidates = _relevant_agents(scene)
+    if not candidates.any():
+        return None
+    extent = scene.agents_extent_m[candidates] + 2 * config.margin_m
+    first = None
+    for agents_xy, agents_yaw in _predictions(item, times, candidates):
+        hits = _overlap(ego_xy[:, None], ego_yaw[:, None], scene.ego_extent_m, agents_xy, agents_yaw, extent)
+        hit_times = times[hits.any(axis=1)]
+        if hit_times.size:
+            first = hit_times[0] if first is None else min(first, hit_times[0])
+    return None if first is None else float(first)
+
+
+def emergency_stop(scene: SceneFrame, config: SafetyConfig) -> np.ndarray:
+    """Straight ahead, braking at the tyres' limit to a stop: (12, 3) ego frame."""
+    decel = config.vehicle.tyre_friction * GRAVITY_MPS2
+    t = TRAJECTORY_DT_S * np.arange(1, TRAJECTORY_STEPS + 1)
+    v0 = scene.ego_speed_mps
+    t_stop = v0 / decel
+    travelled = np.where(t < t_stop, v0 * t - 0.5 * decel * t**2, 0.5 * v0 * t_stop)
+    return np.stack([travelled, np.zeros_like(t), np.zeros_like(t)], axis=1)
+
+
+def _ego_path(plan: np.ndarray, scene: SceneFrame, config: SafetyConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times (T,), world xy (T, 2) and yaw (T,) of the ego: the plan, then on at its final speed and heading."""
+    last, before = plan[-1], plan[-2]
+    final_speed = np.linalg.norm(last[:2] - before[:2]) / TRAJECTORY_DT_S
+    plan_times = TRAJECTORY_DT_S * np.arange(1, TRAJECTORY_STEPS + 1)
+    extra = np.arange(plan_times[-1] + config.step_s, config.braking_horizon_s + 1e-9, config.step_s)
+    ahead = (extra - plan_times[-1])[:, None] * final_speed * np.array([np.cos(last[2]), np.sin(last[2])])
+    xy_ego = np.vstack([plan[:, :2], last[:2] + ahead])
+    yaw_ego = np.concatenate([plan[:, 2], np.full(len(extra), last[2])])
+    times = np.round(np.concatenate([plan_times, extra]), 9)  # arange accumulates: 3.0000000000000018
+    return times, ego_to_world(xy_ego, scene.ego_xy_m, scene.ego_yaw_rad), yaw_ego + scene.ego_yaw_rad
+
+
+def _relevant_agents(scene: SceneFrame) -> np.ndarray:
+    """Agents the plan must avoid: not already overlapping the ego, and not behind it."""
+    c, s = np.cos(scene.ego_yaw_rad), np.sin(scene.ego_yaw_rad)
+    relative = scene.agents_xy_m - scene.ego_xy_m
+    along = relative @ np.array([c, s])
+    not_behind = along > -0.5 * scene.ego_extent_m[0]
+    now = _overlap(scene.ego_xy_m[None, None], np.array([[scene.ego_yaw_rad]]), scene.ego_extent_m,
+                   scene.agents_xy_m[None], scene.agents_yaw_rad[None], scene.agents_extent_m)[0]
+    return not_behind & ~now
+
+
+def _predictions(item: PlanningInput, times: np.ndarray, candidates: np.ndarray):
+    """(T, N, 2) positions and (T, N) yaws of the candidate agents: constant velocity, then along the route."""
+    scene = item.scene
+    xy, yaw, velocity = scene.agents_xy_m[candidates], scene.agents_yaw_rad[candidates], \
+        scene.agents_velocity_mps[candidates]
+    yield xy[None] + times[:, None, None] * velocity[None], np.broadcast_to(yaw, (len(times), len(yaw)))
+    if not item.road_map.lane_ids:
+        return
+    route = route_frame(item.road_map, scene.ego_xy_m).path
+    frenet = to_route_frame(route, _subset(scene, candidates))
+    s = frenet.s_m[None] + times[:, None] * frenet.s_rate_mps[None]
+    d = frenet.d_m[None] + times[:, None] * frenet.d_rate_mps[None]
+    positions, path_yaw = pose_at(route, s.ravel(), d.ravel())
+    heading_offset = yaw - pose_at(route, frenet.s_m)[1]
+    yield positions.reshape(len(times), -1, 2), path_yaw.reshape(len(times), -1) + heading_offset[None]
+
+
+def _subset(scene: SceneFrame, mask: np.ndarray) -> SceneFrame:
+    return replace(scene, agents_xy_m=scene.agents_xy_m[mask], agents_yaw_rad=scene.agents_yaw_rad[mask],
+                   agents_extent_m=scene.agents_extent_m[mask], agents_velocity_mps=scene.agents_velocity_mps[mask],
+                   agents_class=scene.agents_class[mask], agents_track_id=scene.agents_track_id[mask])
+
+
+def _overlap(xy_a: np.ndarray, yaw_a: np.ndarray, extent_a: np.ndarray, xy_b: np.ndarray, yaw_b: np.ndarray,
+             extent_b: np.ndarray) -> np.ndarray:
+    """Separating-axis test of oriented boxes, broadcast over leading axes: xy (..., 2), yaw (...), extent (..., 2)."""
+    def axes(yaw: np.ndarray) -> np.ndarray:
+        c, s = np.cos(yaw), np.sin(yaw)
+        return np.stack([np.stack([c, s], -1), np.stack([-s, c], -1)], -2)  # (..., 2 axes, 2)
+
+    ax_a, ax_b = axes(yaw_a), axes(yaw_b)
+    half_a, half_b = 0.5 * np.asarray(extent_a), 0.5 * np.asarray(extent_b)
+    centre = xy_b - xy_a
+    separated = np.zeros(np.broadcast_shapes(centre.shape[:-1], np.shape(yaw_b)), dtype=bool)
+    for axis in (ax_a[..., 0, :], ax_a[..., 1, :], ax_b[..., 0, :], ax_b[..., 1, :]):
+        distance = np.abs(np.sum(centre * axis, -1))
+        separated |= distance > _reach(ax_a, half_a, axis) + _reach(ax_b, half_b, axis)
+    return ~separated
+
+
+def _reach(box_axes: np.ndarray, half_extent: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Half the length of a box's projection on ``axis``."""
+    return (half_extent[..., 0] * np.abs(np.sum(box_axes[..., 0, :] * axis, -1))
+            + half_extent[..., 1] * np.abs(np.sum(box_axes[..., 1, :] * axis, -1)))

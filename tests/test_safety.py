@@ -1,0 +1,63 @@
+"""The safety layer on crafted scenes: a plan into a stopped car is replaced and the ego stops before it;
+a safe plan passes untouched; a plan past the steering limit is replaced."""
+
+import numpy as np
+from model.planners.base import PlanningInput
+from model.planners.constant_velocity import ConstantVelocityPlanner
+from model.planners.expert import ExpertPlanner
+from model.planners.safety import SafetyLayer, _overlap, check_plan
+from model.scene import RoadMap, SceneFrame, ego_to_world
+
+EGO_EXTENT = np.array([4.5, 1.9])
+
+
+def straight_road() -> RoadMap:
+    x = np.array([-50.0, 500.0])
+    return RoadMap(lane_ids=("a",), centerlines=(np.stack([x, [0.0, 0.0]], 1),),
+                   left_boundaries=(np.stack([x, [1.75, 1.75]], 1),), right_boundaries=(np.stack([x, [-1.75, -1.75]], 1),),
+                   successors=((),), speed_limits_mps=(13.9,), route=("a",))
+
+
+def scene(ego_x_m: float, speed_mps: float, agents_x_m: list[float] = (), agent_speed_mps: float = 0.0) -> SceneFrame:
+    n = len(agents_x_m)
+    return SceneFrame(ego_xy_m=np.array([ego_x_m, 0.0]), ego_yaw_rad=0.0, ego_extent_m=EGO_EXTENT,
+                      ego_velocity_mps=np.array([speed_mps, 0.0]),
+                      agents_xy_m=np.stack([np.asarray(agents_x_m, float), np.zeros(n)], 1).reshape(n, 2),
+                      agents_yaw_rad=np.zeros(n), agents_extent_m=np.tile(EGO_EXTENT, (n, 1)),
+                      agents_velocity_mps=np.tile([agent_speed_mps, 0.0], (n, 1)),
+                      agents_class=np.zeros(n, dtype=np.int64), agents_track_id=np.arange(n))
+
+
+def test_a_plan_into_a_stopped_car_is_replaced_and_the_ego_stops_before_it():
+    layer, road, car_x = SafetyLayer(ConstantVelocityPlanner()), straight_road(), 40.0
+    x, speed = 0.0, 12.0
+    decisions = []
+    for _ in range(150):  # 15 s: drive on the layer's plans, as a kinematic world would
+        plan = layer.plan([PlanningInput(scene(x, speed, [car_x]), road)])[0]
+        decisions.append(layer.last_decisions[0])
+        new_x = float(ego_to_world(plan[:1, :2], np.array([x, 0.0]), 0.0)[0, 0])
+        speed, x = (new_x - x) / 0.1, new_x
+        assert not _overlap(np.array([x, 0.0]), np.array(0.0), EGO_EXTENT, np.array([car_x, 0.0]), np.array(0.0),
+                            EGO_EXTENT), f"the ego hit the stopped car at x = {x:.2f} m"
+    gap_m = car_x - x - EGO_EXTENT[0]
+    assert speed < 0.5 and gap_m > 0.3, (speed, gap_m)  # stopped short of the car by more than the margin
+    replaced = [d for d in decisions if d.intervened]
+    assert replaced and replaced[0].reason == "collision" and replaced[0].ttc_s is not None
+    assert 1.0 < replaced[0].ttc_s <= 3.0  # first flagged when constant speed would hit within the horizon
+
+
+def test_a_safe_plan_passes_untouched():
+    item = PlanningInput(scene(0.0, 10.0, [80.0], agent_speed_mps=10.0), straight_road())
+    expert = ExpertPlanner().plan([item])
+    layer = SafetyLayer(ExpertPlanner())
+    np.testing.assert_array_equal(layer.plan([item]), expert)
+    assert layer.last_decisions[0].action == "passed"
+
+
+def test_a_plan_past_the_steering_limit_is_replaced():
+    t = 0.1 * np.arange(1, 13)
+    radius = 2.0  # curvature 0.5 1/m: twice tan(0.6 rad) / 2.8 m, what the default vehicle can steer
+    theta = 10.0 * t / radius
+    plan = np.stack([radius * np.sin(theta), radius * (1 - np.cos(theta)), theta], 1)
+    decision = check_plan(plan, PlanningInput(scene(0.0, 10.0), straight_road()), SafetyLayer(ExpertPlanner()).config)
+    assert decision.intervened and decision.reason.startswith("infeasible: curvature"), decision
