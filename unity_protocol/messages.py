@@ -313,6 +313,14 @@ class Controls(WireModel):
     steering_rad: Angle
 
 
+class SafetyVerdict(WireModel):
+    """What a safety layer did with the planner's plan (since 1.1): passed it, or replaced it by its fallback."""
+
+    action: Literal["passed", "replaced"]
+    reason: Text = Field(description="ok, collision, or infeasible: the limit the plan exceeded")
+    ttc_s: FiniteFloat | None = Field(None, ge=0, le=1e3, description="predicted time to collision of the plan")
+
+
 class Action(Message):
     """Server -> world: the planned trajectory (12 waypoints, 0.1 s apart) and the controls to follow it."""
 
@@ -325,6 +333,7 @@ class Action(Message):
     trajectory_world: list[Waypoint] = Field(min_length=TRAJECTORY_STEPS, max_length=TRAJECTORY_STEPS)
     controls: Controls
     planner_latency_ms: FiniteFloat = Field(ge=0, le=1e7)
+    safety: SafetyVerdict | None = Field(None, description="set when the server runs a safety layer (since 1.1)")
 
 
 class EpisodeEnd(Message):
