@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("server.cli:configure_demo", "start a server and a mock world as two processes, run the scenario suite, print the table"),
     "eval": ("server.cli:configure_eval", "closed-loop evaluation of a planner over the scenario suite (demo's JSON plus ADE/FDE)"),
     "lane-keeping": ("world.cli:configure_lane_keeping", "open-loop probe: how a planner's plan answers an offset and a heading error from its lane"),
+    "planners": ("model.planners.cli:configure", "list the planners (built-in, installed plug-ins) and whether each needs a raster"),
     "report": ("server.report:configure", "the paper's Table 1 (collisions per 1000 miles by type) from eval JSON files"),
     "train": ("model.train_cli:configure_train", "train a planner network on l5kit-format zarr data"),
     "export": ("model.train_cli:configure_export", "export a checkpoint to ONNX"),

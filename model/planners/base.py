@@ -1,7 +1,27 @@
-"""What every planner is: a batch of scenes in, a batch of ego-frame trajectories out.
+"""The planner interface: the public API a plug-in planner implements (PLANNER_API_VERSION).
+
+A planner is any object with
+
+- ``name: str`` — what the server reports (ServerInfo.planner) and what evaluation JSON is labelled with;
+- ``needs_raster: bool`` — True: every ``PlanningInput.raster`` is a (224, 224, 5) float32 array;
+- ``plan(batch: list[PlanningInput]) -> np.ndarray`` — shape (B, 12, 3), finite: row i is the plan for
+  ``batch[i]``, waypoint k is the ego's pose at t = 0.1 * (k + 1) s (k = 0..11) as x_m, y_m, yaw_rad in the
+  ego frame of that observation (origin at the ego's centre, x forward along its heading, y to its left,
+  yaw counter-clockwise from +x, radians) — l5kit's ordering of a raster planner's output;
+- ``api_version: str`` — required of plug-ins (not of the built-ins): the PLANNER_API_VERSION it was
+  written against. Another major version is refused when the planner is built; minor ones are accepted.
+
+Frames and units of the input: ``PlanningInput.scene`` (model.scene.SceneFrame) and ``road_map``
+(model.scene.RoadMap) are in the planner world frame (x forward at the origin, y left, z up; metres,
+seconds, m/s, radians counter-clockwise); the raster is l5kit's ``py_semantic`` layout with history 0:
+channels [agents, ego, map R, G, B] in [0, 1], HWC, 0.5 m per pixel, the ego's centre at image[112, 56]
+(row, column) facing right (+x), its left up; one deliberate difference from l5kit: the map background is
+black, not white (model.raster has the exact pixel formula).
 
 Batching is part of the interface because the server plans all worlds whose observations arrived
-together in one call (one forward pass for a network).
+together in one call (one forward pass for a network). The server calls ``plan`` from one thread at
+a time, and gives up on a call that exceeds its budget (ServerSettings.planner_budget_ms): the worlds
+of that batch are answered ``planner_timeout``, a wrong shape, NaN or an exception ``planner_failed``.
 """
 
 from dataclasses import dataclass
@@ -10,6 +30,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from model.scene import RoadMap, SceneFrame
+
+PLANNER_API_VERSION = "1.0.0"
+"""Semver of this interface. MAJOR changes break plug-ins (they are refused); MINOR ones only add."""
 
 TRAJECTORY_STEPS = 12
 TRAJECTORY_DT_S = 0.1
@@ -36,6 +59,21 @@ class Planner(Protocol):
     needs_raster: bool
 
     def plan(self, batch: list[PlanningInput]) -> np.ndarray: ...
+
+
+class PlannerApiMismatch(ValueError):
+    """A plug-in written against another major version of the planner interface."""
+
+
+def check_api_version(declared: object, origin: str) -> None:
+    """Refuse a plug-in whose ``api_version`` is missing, malformed, or of another major version than ours."""
+    parts = declared.split(".") if isinstance(declared, str) else []
+    if len(parts) != 3 or not all(p.isdigit() for p in parts):
+        raise PlannerApiMismatch(f"{origin}: api_version must be a MAJOR.MINOR.PATCH string (this bcssn-sim "
+                                 f"implements {PLANNER_API_VERSION}), got {declared!r}")
+    if parts[0] != PLANNER_API_VERSION.split(".")[0]:
+        raise PlannerApiMismatch(f"{origin}: written for planner API {declared}, this bcssn-sim implements "
+                                 f"{PLANNER_API_VERSION} (another major version)")
 
 
 def planning_input(planner: Planner, scene: SceneFrame, road_map: RoadMap,

@@ -58,8 +58,7 @@ class NetworkPlanner:
         """(B, 12, 3) float64 x_m, y_m, yaw_rad at t = 0.1 .. 1.2 s in each ego frame."""
         if not batch:
             return np.zeros((0, TRAJECTORY_STEPS, 3))
-        rasters = np.stack([_checked_raster(item, index) for index, item in enumerate(batch)])
-        return np.asarray(self._forward(rasters), dtype=np.float64)
+        return np.asarray(self._forward(stacked_rasters(batch, type(self).__name__)), dtype=np.float64)
 
 
 def _torch_forward(model: "nn.Module") -> Forward:
@@ -79,24 +78,18 @@ def _torch_forward(model: "nn.Module") -> Forward:
 
 
 def _onnxruntime_forward(model: "nn.Module", name: str) -> Forward:
-    import onnxruntime
+    from model.planners.onnx import onnx_forward
+    from model.training.export import export_onnx
 
-    from model.training.export import INPUT_NAME, OUTPUT_NAME, export_onnx
-
-    with tempfile.TemporaryDirectory() as directory:
-        path = export_onnx(model, Path(directory) / f"{name}.onnx", {"network": name})
-        session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-
-    def forward(rasters: np.ndarray) -> np.ndarray:
-        images = np.ascontiguousarray(rasters.transpose(0, 3, 1, 2))  # NHWC -> NCHW
-        return session.run([OUTPUT_NAME], {INPUT_NAME: images})[0]
-
-    return forward
+    with tempfile.TemporaryDirectory() as directory:  # the session holds the model in memory
+        return onnx_forward(export_onnx(model, Path(directory) / f"{name}.onnx", {"network": name}))
 
 
-def _checked_raster(item: PlanningInput, index: int) -> np.ndarray:
-    if item.raster is None:
-        raise ValueError(f"batch[{index}]: NetworkPlanner needs a raster, got None")
-    if item.raster.shape != RASTER_SHAPE:
-        raise ValueError(f"batch[{index}]: raster shape {item.raster.shape}, expected {RASTER_SHAPE}")
-    return np.asarray(item.raster, dtype=np.float32)
+def stacked_rasters(batch: list[PlanningInput], planner: str) -> np.ndarray:
+    """(B, 224, 224, 5) float32: the batch's rasters, each checked for presence and shape."""
+    for index, item in enumerate(batch):
+        if item.raster is None:
+            raise ValueError(f"batch[{index}]: {planner} needs a raster, got None")
+        if item.raster.shape != RASTER_SHAPE:
+            raise ValueError(f"batch[{index}]: raster shape {item.raster.shape}, expected {RASTER_SHAPE}")
+    return np.stack([np.asarray(item.raster, dtype=np.float32) for item in batch])

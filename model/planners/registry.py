@@ -1,10 +1,35 @@
-"""Planner registry: name -> factory. The server, demo and eval build planners only through here."""
+"""Planner registry: name -> factory. The server, demo, eval and lane-keeping build planners only through here.
+
+A ``--planner`` value is looked up in three places, in this order:
+
+1. the built-ins below;
+2. plug-ins: entry points of any installed distribution in the group ``bcssn_sim.planners``
+   (``name = "package.module:factory"``; a built-in's name cannot be taken over);
+3. ``package.module:factory`` itself: imported from the current directory or ``sys.path``, nothing installed.
+
+A factory is called as ``factory(checkpoint)``, ``checkpoint`` a ``pathlib.Path`` or None (``--checkpoint``),
+and returns a planner (the interface and its version: model.planners.base). What it returns is checked
+before anyone plans with it; a plug-in must also declare a compatible ``api_version``.
+"""
 
 import argparse
+import importlib
+import os
+import sys
 from collections.abc import Callable
+from dataclasses import dataclass
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 
-from model.planners.base import Planner
+from model.planners.base import Planner, check_api_version
+
+ENTRY_POINT_GROUP = "bcssn_sim.planners"
+BUILTIN = "built-in"
+Factory = Callable[[Path | None], Planner]
+
+
+class PlannerLoadError(ValueError):
+    """A planner name that resolves to nothing, or a factory that did not give a usable planner."""
 
 
 def _expert(checkpoint: Path | None) -> Planner:
@@ -33,26 +58,128 @@ def _network(checkpoint: Path | None) -> Planner:
     return NetworkPlanner(checkpoint)
 
 
-PLANNERS: dict[str, Callable[[Path | None], Planner]] = {
-    "expert": _expert,
-    "constant-velocity": _constant_velocity,
-    "bcssn": _bcssn,
-    "network": _network,
-}
-"""``bcssn`` is the shipped checkpoint unless one is given; ``network`` loads any checkpoint (its config names the network)."""
+def _onnx(checkpoint: Path | None) -> Planner:
+    from model.planners.onnx import OnnxRasterPlanner
+
+    if checkpoint is None:
+        raise ValueError("planner 'onnx' needs --checkpoint MODEL.onnx (l5kit's raster planner signature: "
+                         "float32 N x 5 x 224 x 224 in, N x 36 or N x 12 x 3 out)")
+    return OnnxRasterPlanner(checkpoint)
+
+
+@dataclass(frozen=True)
+class PlannerEntry:
+    """Where a planner name comes from. ``needs_raster`` None: a plug-in's, known once its factory is loaded."""
+
+    name: str
+    origin: str
+    load: Callable[[], Factory]
+    needs_raster: bool | None = None
+    description: str = ""
+
+    @property
+    def builtin(self) -> bool:
+        return self.origin == BUILTIN
+
+
+def _builtin(name: str, factory: Factory, needs_raster: bool, description: str) -> PlannerEntry:
+    return PlannerEntry(name, BUILTIN, lambda: factory, needs_raster, description)
+
+
+BUILTINS: dict[str, PlannerEntry] = {entry.name: entry for entry in (
+    _builtin("expert", _expert, False, "rule-based, privileged state: lane following, IDM gaps, yielding"),
+    _builtin("constant-velocity", _constant_velocity, False, "keeps the ego's velocity for 1.2 s"),
+    _builtin("bcssn", _bcssn, True, "the shipped BCSSN checkpoint, or --checkpoint"),
+    _builtin("network", _network, True, "any checkpoint of `bcssn-sim train` (--checkpoint; its config names it)"),
+    _builtin("onnx", _onnx, True, "any ONNX model with l5kit's raster planner signature (--checkpoint MODEL.onnx)"),
+)}
+
+
+def plugin_entries() -> list[PlannerEntry]:
+    """Every entry point in ENTRY_POINT_GROUP of the installed distributions (not loaded yet)."""
+    return [PlannerEntry(ep.name, _plugin_origin(ep), ep.load) for ep in entry_points(group=ENTRY_POINT_GROUP)]
+
+
+def _plugin_origin(ep: EntryPoint) -> str:
+    dist = ep.dist
+    return f"plug-in {dist.name} {dist.version} ({ep.value})" if dist is not None else f"plug-in ({ep.value})"
+
+
+def module_entry(spec: str) -> PlannerEntry:
+    """``package.module:factory``, imported from the current directory or sys.path when it is built."""
+    return PlannerEntry(spec, f"module {spec}", lambda: _import_factory(spec))
+
+
+def _import_factory(spec: str) -> Factory:
+    module_name, _, attribute = spec.partition(":")
+    if not module_name or not attribute:
+        raise PlannerLoadError(f"planner {spec!r}: expected package.module:factory")
+    if os.getcwd() not in sys.path:  # as `python -m` does, so a module beside the user's files is found
+        sys.path.insert(0, os.getcwd())
+    try:
+        target = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise PlannerLoadError(f"planner {spec!r}: cannot import {module_name!r} from the current directory or "
+                               f"sys.path: {exc}") from exc
+    for part in attribute.split("."):
+        if not hasattr(target, part):
+            raise PlannerLoadError(f"planner {spec!r}: {module_name} has no attribute {attribute!r}")
+        target = getattr(target, part)
+    return target
+
+
+def find_planner(name: str) -> PlannerEntry:
+    """The entry ``name`` refers to: a built-in, an installed plug-in, or a ``module:factory``."""
+    if name in BUILTINS:
+        return BUILTINS[name]
+    plugins = [entry for entry in plugin_entries() if entry.name == name]
+    if len(plugins) > 1:
+        raise PlannerLoadError(f"planner {name!r} is registered twice: {'; '.join(e.origin for e in plugins)}")
+    if plugins:
+        return plugins[0]
+    if ":" in name:
+        return module_entry(name)
+    known = [*BUILTINS, *sorted({entry.name for entry in plugin_entries()})]
+    raise PlannerLoadError(f"unknown planner {name!r}; known: {', '.join(known)} (or package.module:factory; "
+                           f"`bcssn-sim planners` lists them)")
 
 
 def make_planner(name: str, checkpoint: Path | None = None) -> Planner:
-    """Build a planner by registry name; unknown names list the known ones."""
+    """Build a planner by name (see the module docstring) and check that it is one."""
+    entry = find_planner(name)
     try:
-        factory = PLANNERS[name]
-    except KeyError:
-        raise ValueError(f"unknown planner {name!r}; known: {', '.join(PLANNERS)}") from None
-    return factory(checkpoint)
+        factory = entry.load()
+    except ImportError as exc:
+        raise PlannerLoadError(f"planner {name!r} ({entry.origin}): cannot import its factory: {exc}") from exc
+    if not callable(factory):
+        raise PlannerLoadError(f"planner {name!r} ({entry.origin}): the factory is a {type(factory).__name__}, "
+                               f"not callable")
+    return checked_planner(factory(checkpoint), entry)
+
+
+def checked_planner(planner: object, entry: PlannerEntry) -> Planner:
+    """``planner`` if it has the interface's attributes (and, from a plug-in, a compatible api_version)."""
+    where = f"planner {entry.name!r} ({entry.origin})"
+    problems = []
+    if not callable(getattr(planner, "plan", None)):
+        problems.append("no plan(batch) method")
+    if not isinstance(getattr(planner, "needs_raster", None), bool):
+        problems.append("needs_raster is not a bool")
+    if not isinstance(getattr(planner, "name", None), str) or not planner.name:
+        problems.append("name is not a non-empty str")
+    if problems:
+        raise PlannerLoadError(f"{where}: the factory returned a {type(planner).__name__} that is not a planner: "
+                               f"{'; '.join(problems)} (see model.planners.base)")
+    if not entry.builtin:
+        check_api_version(getattr(planner, "api_version", None), where)
+    return planner
 
 
 def add_planner_arguments(parser: argparse.ArgumentParser) -> None:
     """``--planner`` and ``--checkpoint``, as every sub-command that builds a planner takes them."""
-    parser.add_argument("--planner", default="bcssn", choices=sorted(PLANNERS),
-                        help="planner to drive with (default: bcssn with the shipped checkpoint)")
-    parser.add_argument("--checkpoint", type=Path, help="checkpoint of a learned planner (default: the shipped BCSSN)")
+    parser.add_argument("--planner", default="bcssn", metavar="NAME|package.module:factory",
+                        help=f"planner to drive with: {', '.join(BUILTINS)}, an installed plug-in (`bcssn-sim "
+                             f"planners` lists them) or package.module:factory (default: bcssn, the shipped checkpoint)")
+    parser.add_argument("--checkpoint", type=Path,
+                        help="passed to the planner's factory: a learned planner's weights (default for bcssn: the "
+                             "shipped checkpoint), the .onnx file for onnx")

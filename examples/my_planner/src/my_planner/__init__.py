@@ -1,0 +1,1 @@
+"""An example bcssn-sim planner plug-in (see README.md beside pyproject.toml)."""

@@ -1,0 +1,123 @@
+"""Any ONNX raster planner with l5kit's signature, on ONNX Runtime, batched like our networks.
+
+The signature (checked when the model is loaded; every difference is named in one error):
+
+- one input, float32, shape (N, 5, 224, 224): N the batch (a symbolic dimension, or a fixed number:
+  then batches are run in chunks of N, the last one zero-padded), 5 channels [agents, ego, map R, G, B]
+  of l5kit's ``py_semantic`` raster with history 0 (how model.raster renders it, NCHW here);
+- one output, float32, shape (N, 36) or (N, 12, 3): for each of the 12 waypoints at 0.1 .. 1.2 s, x_m,
+  y_m, yaw_rad in the ego frame, in that order (l5kit's RasterizedPlanningModel reshapes its 36 outputs
+  to (12, 3) the same way).
+
+``bcssn-sim export`` writes one such model. A model trained on l5kit's own rasters sees one difference
+here: our map background is black where l5kit's is white (model.raster).
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from model.planners.base import TRAJECTORY_STEPS, PlanningInput
+from model.planners.learned import Forward, stacked_rasters
+from model.raster import DEFAULT_CONFIG, NUM_CHANNELS
+
+INPUT_SHAPE = (NUM_CHANNELS, DEFAULT_CONFIG.size_px, DEFAULT_CONFIG.size_px)  # C, H, W after the batch
+OUTPUT_SHAPES = ((TRAJECTORY_STEPS * 3,), (TRAJECTORY_STEPS, 3))  # after the batch
+FLOAT32 = "tensor(float)"
+
+
+class OnnxSignatureError(ValueError):
+    """The model is not an l5kit raster planner: what differs, input by input and output by output."""
+
+
+@dataclass(frozen=True)
+class OnnxSignature:
+    input_name: str
+    output_name: str
+    fixed_batch: int | None  # None: the batch dimension is symbolic (any batch in one run)
+
+
+def signature_of(session: "onnxruntime.InferenceSession", path: Path) -> OnnxSignature:
+    """The model's names and batch if its inputs and outputs have the raster planner signature."""
+    inputs, outputs = session.get_inputs(), session.get_outputs()
+    problems = []
+    if len(inputs) != 1:
+        problems.append(f"{len(inputs)} inputs {[i.name for i in inputs]}, expected 1")
+    if len(outputs) != 1:
+        problems.append(f"{len(outputs)} outputs {[o.name for o in outputs]}, expected 1")
+    if not problems:
+        problems += _tensor_problems("input", inputs[0], (INPUT_SHAPE,))
+        problems += _tensor_problems("output", outputs[0], OUTPUT_SHAPES)
+        batches = {d for d in (inputs[0].shape[0], outputs[0].shape[0]) if isinstance(d, int)}
+        if len(batches) > 1:
+            problems.append(f"input batch {inputs[0].shape[0]} but output batch {outputs[0].shape[0]}")
+    if problems:
+        raise OnnxSignatureError(f"{path} is not an l5kit raster planner (float32 N x {' x '.join(map(str, INPUT_SHAPE))} "
+                                 f"in, N x 36 or N x 12 x 3 out): " + "; ".join(problems))
+    batch = inputs[0].shape[0]
+    return OnnxSignature(inputs[0].name, outputs[0].name, batch if isinstance(batch, int) else None)
+
+
+def _tensor_problems(role: str, arg: "onnxruntime.NodeArg", shapes: tuple[tuple[int, ...], ...]) -> list[str]:
+    """Dtype and shape differences of one input or output; symbolic dimensions match any size."""
+    problems = [] if arg.type == FLOAT32 else [f"{role} {arg.name!r} is {arg.type}, expected {FLOAT32}"]
+    shape = list(arg.shape)
+    fits = any(len(shape) == len(s) + 1 and all(not isinstance(d, int) or d == e for d, e in zip(shape[1:], s))
+               for s in shapes)
+    if not fits:
+        expected = " or ".join(str(["N", *s]) for s in shapes)
+        problems.append(f"{role} {arg.name!r} has shape {shape}, expected {expected}")
+    return problems
+
+
+def onnx_forward(path: Path | str) -> Forward:
+    """A checked ONNX Runtime session on the CPU as a forward function of NHWC raster batches."""
+    import onnxruntime
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no ONNX model at {path} (`bcssn-sim export --onnx {path.name}` writes ours)")
+    try:
+        session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as exc:  # ORT's own errors are one type per cause; the user needs the file and the cause
+        raise ValueError(f"ONNX Runtime cannot load {path}: {exc}") from exc
+    signature = signature_of(session, path)
+
+    def run(images: np.ndarray) -> np.ndarray:
+        (output,) = session.run([signature.output_name], {signature.input_name: images})
+        if output.shape[1:] not in OUTPUT_SHAPES or output.shape[0] != len(images):
+            raise ValueError(f"{path.name} returned shape {output.shape} for a batch of {len(images)}")
+        return output.reshape(len(images), TRAJECTORY_STEPS, 3)
+
+    def forward(rasters: np.ndarray) -> np.ndarray:
+        images = np.ascontiguousarray(rasters.transpose(0, 3, 1, 2), dtype=np.float32)  # NHWC -> NCHW
+        if signature.fixed_batch is None:
+            return run(images)
+        size = signature.fixed_batch
+        chunks = [_padded(images[start:start + size], size) for start in range(0, len(images), size)]
+        return np.concatenate([run(chunk) for chunk in chunks])[:len(images)]
+
+    return forward
+
+
+def _padded(images: np.ndarray, size: int) -> np.ndarray:
+    missing = size - len(images)
+    return images if missing == 0 else np.concatenate([images, np.zeros((missing, *images.shape[1:]), images.dtype)])
+
+
+class OnnxRasterPlanner:
+    """``--planner onnx --checkpoint MODEL.onnx``: plans with any model of the signature above."""
+
+    needs_raster = True
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self._forward = onnx_forward(self.path)
+        self.name = f"onnx:{self.path.stem}"
+
+    def plan(self, batch: list[PlanningInput]) -> np.ndarray:
+        """(B, 12, 3) float64 x_m, y_m, yaw_rad at t = 0.1 .. 1.2 s in each ego frame."""
+        if not batch:
+            return np.zeros((0, TRAJECTORY_STEPS, 3))
+        return np.asarray(self._forward(stacked_rasters(batch, type(self).__name__)), dtype=np.float64)
