@@ -21,6 +21,9 @@ def configure_serve(parser: argparse.ArgumentParser) -> None:
     _recording_args(parser)
     parser.add_argument("--reference-planner", default=None,
                         help="also run this planner on every step and report ADE/FDE against it (e.g. expert)")
+    parser.add_argument("--planner-budget-ms", type=float, default=None, metavar="MS",
+                        help="a plan slower than this answers its worlds planner_timeout (default 2000; 0: no limit; "
+                             "env BCSSN_PLANNER_BUDGET_MS)")
     parser.add_argument("--stats-json", type=Path, help="write the server's own figures (batches, ADE/FDE) here on exit")
     parser.add_argument("--log-level", default="INFO")
     parser.set_defaults(run=_serve)
@@ -70,6 +73,8 @@ def _serve(args: argparse.Namespace) -> int:
                  "viewer": args.viewer}
     if args.listen:
         overrides["listen"] = args.listen
+    if args.planner_budget_ms is not None:
+        overrides["planner_budget_ms"] = args.planner_budget_ms
     settings = ServerSettings(**overrides)
     planner = make_planner(settings.planner, settings.checkpoint)
     reference = make_planner(args.reference_planner) if args.reference_planner else None

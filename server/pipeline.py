@@ -1,20 +1,28 @@
 """One batched planning step: observations -> scenes (-> camera perception) -> rasters -> planner -> controls.
 
 All worlds whose requests arrived together go through ``plan_batch`` at once, so a network planner
-runs one forward pass per batch.
+runs one forward pass per batch. The planner may be anyone's (a plug-in): ``PlannerGuard`` turns its
+misbehaviour into a typed ``PlannerError`` for the worlds of the batch, never into a dead server.
 """
 
+import queue
+import threading
 import time
+import weakref
+from collections.abc import Callable
+from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from bridge.convert import scene_from_observation, trajectory_to_world, waypoints
-from model.planners.base import Planner, planning_input
+from model.planners.base import Planner, PlanningInput, planning_input
 from model.scene import RoadMap, SceneFrame
 from server.perception import CameraTracker
 from dynamics import ControllerMemory, TrajectoryController, VehicleState
 from dynamics import forces as vehicle_forces
+from unity_protocol.errors import ErrorCode, ProtocolError
 from unity_protocol.messages import TRAJECTORY_DT_S, Action, Observation, VehicleParams
 
 
@@ -41,19 +49,18 @@ class PlanningPipeline:
     """Stateless apart from the planner and the controller. Rasters are rendered only for planners
     that need them (the recorder renders its own, off this path)."""
 
-    def __init__(self, planner: Planner, reference: Planner | None = None) -> None:
+    def __init__(self, planner: Planner, reference: Planner | None = None, budget_ms: float = 0.0) -> None:
         self.planner = planner
         self.reference = reference
+        self.guard = PlannerGuard(planner, budget_ms)
         self.controller = TrajectoryController()
 
     def plan_batch(self, requests: list[StepRequest]) -> list[StepResult]:
+        """One result per request; raises PlannerError (for all of them) when the planner misbehaves."""
         started = time.perf_counter()
         scenes = [self._scene(r) for r in requests]
         inputs = [planning_input(self.planner, s, r.road_map, r.observation.raster) for r, s in zip(requests, scenes)]
-        trajectories = np.asarray(self.planner.plan(inputs), dtype=np.float64)
-        if trajectories.shape != (len(requests), 12, 3) or not np.isfinite(trajectories).all():
-            raise RuntimeError(f"planner {self.planner.name} returned {trajectories.shape}, finite="
-                               f"{np.isfinite(trajectories).all()}; expected ({len(requests)}, 12, 3) finite")
+        trajectories = self.guard.plan(inputs)
         latency_ms = (time.perf_counter() - started) * 1e3
         results = [self._result(r, i.scene, i.raster, t, latency_ms) for r, i, t in zip(requests, inputs, trajectories)]
         if self.reference is None:
@@ -93,3 +100,100 @@ def displacement_errors(trajectories: np.ndarray, reference: np.ndarray) -> list
     """Per row of (B, 12, 3) plans: (ADE, FDE) in metres of the xy positions against the reference plans."""
     distances = np.linalg.norm(trajectories[:, :, :2] - reference[:, :, :2], axis=-1)
     return [(float(d.mean()), float(d[-1])) for d in distances]
+
+
+class PlannerError(ProtocolError):
+    """The planner failed a batch (code PLANNER_FAILED) or exceeded its budget (PLANNER_TIMEOUT); the message
+    names the planner and what it did, in one line."""
+
+
+class PlannerGuard:
+    """Calls the planner and checks what it returns: (B, 12, 3), finite, in the budget.
+
+    With a budget (ms > 0) each call runs on a worker thread and the caller waits at most that long; a call
+    that overruns is abandoned (Python cannot stop it), its result dropped when it comes, and until it has
+    returned every batch is answered PLANNER_TIMEOUT at once, so the server keeps answering. Budget 0:
+    called in the caller's thread, no time limit.
+    """
+
+    def __init__(self, planner: Planner, budget_ms: float = 0.0) -> None:
+        self.planner = planner
+        self.budget_ms = budget_ms
+        self._worker = _Worker() if budget_ms > 0 else None
+        self._overrun: tuple[Future, float] | None = None  # the abandoned call and when it started (perf_counter)
+
+    def plan(self, inputs: list[PlanningInput]) -> np.ndarray:
+        """(B, 12, 3) float64 plans for ``inputs``, or PlannerError."""
+        try:
+            raw = self._call(inputs)
+        except PlannerError:
+            raise
+        except Exception as exc:  # anything a plug-in raises is its failure, not the server's
+            raise self._error(ErrorCode.PLANNER_FAILED, f"raised {type(exc).__name__}: {_one_line(exc)}") from exc
+        return self._checked(raw, len(inputs))
+
+    def _call(self, inputs: list[PlanningInput]) -> object:
+        if self._worker is None:
+            return self.planner.plan(inputs)
+        if self._overrun is not None:
+            future, started = self._overrun
+            if not future.done():
+                raise self._error(ErrorCode.PLANNER_TIMEOUT, f"is still in a call that overran its "
+                                  f"{self.budget_ms:g} ms budget {time.perf_counter() - started:.1f} s ago")
+            self._overrun = None
+        started = time.perf_counter()
+        future = self._worker.submit(self.planner.plan, inputs)
+        try:
+            return future.result(timeout=self.budget_ms / 1e3)
+        except FutureTimeout:
+            self._overrun = (future, started)
+            raise self._error(ErrorCode.PLANNER_TIMEOUT, f"took longer than its {self.budget_ms:g} ms budget "
+                              f"for a batch of {len(inputs)}") from None
+
+    def _checked(self, raw: object, batch: int) -> np.ndarray:
+        try:
+            plans = np.asarray(raw, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise self._error(ErrorCode.PLANNER_FAILED, f"returned a {type(raw).__name__} that is not a numeric "
+                              f"array: {_one_line(exc)}") from None
+        if plans.shape != (batch, 12, 3):
+            raise self._error(ErrorCode.PLANNER_FAILED, f"returned shape {plans.shape} for a batch of {batch}, "
+                              f"expected ({batch}, 12, 3)")
+        bad_rows = np.flatnonzero(~np.isfinite(plans).all(axis=(1, 2)))
+        if bad_rows.size:
+            raise self._error(ErrorCode.PLANNER_FAILED, f"returned NaN or infinity in {bad_rows.size} of {batch} "
+                              f"plans (rows {bad_rows[:8].tolist()})")
+        return plans
+
+    def _error(self, code: ErrorCode, what: str) -> PlannerError:
+        return PlannerError(code, f"planner {self.planner.name!r} {what}")
+
+
+class _Worker:
+    """One daemon thread running calls in order: a call that never returns cannot keep the process alive.
+    The thread ends when its owner is collected."""
+
+    def __init__(self) -> None:
+        self._calls: queue.SimpleQueue = queue.SimpleQueue()
+        threading.Thread(target=_serve_calls, args=(self._calls,), name="bcssn-planner", daemon=True).start()
+        weakref.finalize(self, self._calls.put, None)
+
+    def submit(self, function: Callable, *args: object) -> Future:
+        future: Future = Future()
+        self._calls.put((future, function, args))
+        return future
+
+
+def _serve_calls(calls: queue.SimpleQueue) -> None:
+    while (call := calls.get()) is not None:
+        future, function, args = call
+        if future.set_running_or_notify_cancel():
+            try:
+                future.set_result(function(*args))
+            except BaseException as exc:  # handed to the waiting caller, who classifies it
+                future.set_exception(exc)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 300 else text[:297] + "..."

@@ -23,7 +23,7 @@ from pydantic import BaseModel
 from bridge.convert import road_map_from_message
 from bridge.session import open_session
 from model.planners.base import Planner
-from server.pipeline import PlanningPipeline, StepRequest, StepResult
+from server.pipeline import PlannerError, PlanningPipeline, StepRequest, StepResult
 from server.settings import ServerSettings
 from server.worlds import WorldRegistry
 from unity_protocol import keys
@@ -77,7 +77,7 @@ class Server:
         self.settings = settings
         self.planner = planner
         self.recorder = _background(recorder)
-        self.pipeline = PlanningPipeline(planner, reference=reference_planner)
+        self.pipeline = PlanningPipeline(planner, reference=reference_planner, budget_ms=settings.planner_budget_ms)
         self.worlds = WorldRegistry()
         self.batch_sizes: list[int] = []
         self.displacements_m: list[tuple[float, float]] = []
@@ -265,6 +265,10 @@ class Server:
                                         camera_tracker=state.camera_tracker if state.hello.perception == "camera" else None))
         try:
             results = self.pipeline.plan_batch(requests)
+        except PlannerError as exc:  # the planner's fault, classified by the pipeline: a refusal, no traceback
+            for p in pending:
+                self._refuse_step(p, exc)
+            return
         except Exception as exc:
             log.exception("planning failed for a batch of %d", len(pending))
             for p in pending:

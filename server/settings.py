@@ -21,6 +21,7 @@ class ServerSettings(BaseSettings):
     checkpoint: Path | None = None
     max_message_bytes: int = Field(DEFAULT_MAX_MESSAGE_BYTES, gt=0)
     batch_window_ms: float = Field(1.0, ge=0, description="after the first request, wait this long for others to batch")
+    planner_budget_ms: float = Field(2000.0, ge=0, description="a plan slower than this is answered planner_timeout; 0: no limit")
     record: Path | None = Field(None, description=".rrd path; None = no recording")
     viewer: Literal["none", "spawn", "web"] = "none"
     server_id: str = "bcssn-sim"

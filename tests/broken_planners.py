@@ -77,3 +77,26 @@ def old_api(checkpoint: Path | None) -> BrokenPlanner:
 
 def no_api_version(checkpoint: Path | None) -> ConstantVelocityPlanner:
     return ConstantVelocityPlanner()
+
+
+class FlakyPlanner(ConstantVelocityPlanner):
+    """Raises on every FLAKY_PERIOD-th call: a planner that fails now and then in a whole episode."""
+
+    name = "broken-flaky"
+    api_version = PLANNER_API_VERSION
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def plan(self, batch: list[PlanningInput]) -> np.ndarray:
+        self.calls += 1
+        if self.calls % FLAKY_PERIOD == 0:
+            raise RuntimeError(f"call {self.calls} fails")
+        return super().plan(batch)
+
+
+FLAKY_PERIOD = 10
+
+
+def flaky(checkpoint: Path | None) -> FlakyPlanner:
+    return FlakyPlanner()

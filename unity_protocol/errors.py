@@ -14,6 +14,8 @@ class ErrorCode(str, Enum):
     UNKNOWN_WORLD = "unknown_world"  # observation before hello, or world id mismatch with the key
     NO_MAP = "no_map"  # the planner needs a map and none was sent for this episode
     INTERNAL = "internal"  # the server failed; the world may retry
+    PLANNER_FAILED = "planner_failed"  # the planner raised, or returned a wrong shape or NaN: brake (fallback)
+    PLANNER_TIMEOUT = "planner_timeout"  # the planner overran the server's budget: brake (fallback)
 
 
 class ProtocolError(Exception):

@@ -1,14 +1,19 @@
 """The mock world as a process: episodes over the scenario suite through ``bridge.WorldClient`` in
 lockstep, exactly as Unity talks to the server."""
 
+import logging
+
 from tqdm import tqdm
 
 from bridge.client import WorldClient
 from unity_protocol.messages import EpisodeEnd
+from world.fallback import BrakeOnPlannerError
 from world.loop import run_episode
 from world.metrics import EpisodeMetrics
 from world.recording import EpisodeRecorder
 from world.sim import MockWorld
+
+log = logging.getLogger(__name__)
 
 
 def run_episodes(client: WorldClient, world: MockWorld, schedule: list[tuple[str, int]],
@@ -18,15 +23,18 @@ def run_episodes(client: WorldClient, world: MockWorld, schedule: list[tuple[str
     ``client`` must be connected. Episode ids count from 0 in schedule order.
     """
     results = []
+    act = BrakeOnPlannerError(client.step, client.hello.vehicle)
     bar = tqdm(total=len(schedule), unit="episode", disable=not progress)
     for episode_id, (scenario, seed) in enumerate(schedule):
         world.reset(scenario, seed, episode_id)
         client.send_map(world.map_message(client.world_id))
-        metrics = run_episode(world, client.world_id, client.step, recorder)
+        metrics = run_episode(world, client.world_id, act, recorder)
         client.end_episode(EpisodeEnd(world_id=client.world_id, episode_id=episode_id, scenario=scenario, seed=seed,
                                       steps=metrics.steps, miles=metrics.miles, collisions=metrics.collisions))
         results.append(metrics)
         bar.set_postfix(scenario=scenario, collisions=sum(metrics.collisions.values()))
         bar.update()
     bar.close()
+    if act.braked:
+        log.warning("world %s braked on %s planner errors", client.world_id, dict(act.braked))
     return results

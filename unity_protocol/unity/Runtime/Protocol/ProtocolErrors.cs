@@ -21,6 +21,10 @@ namespace Bcssn.Sim.Protocol
         NoMap,
         /// <summary>The server failed; the world may retry.</summary>
         Internal,
+        /// <summary>The planner raised, or returned a wrong shape or NaN, for this step's batch: brake (fallback).</summary>
+        PlannerFailed,
+        /// <summary>The planner overran the server's time budget for this step's batch: brake (fallback).</summary>
+        PlannerTimeout,
     }
 
     /// <summary>A message that cannot be encoded or decoded: a code, a message and, when one field is to blame, its dotted path.</summary>
