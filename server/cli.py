@@ -76,7 +76,11 @@ def _serve(args: argparse.Namespace) -> int:
     if args.planner_budget_ms is not None:
         overrides["planner_budget_ms"] = args.planner_budget_ms
     settings = ServerSettings(**overrides)
-    planner = make_planner(settings.planner, settings.checkpoint)
+    try:
+        planner = make_planner(settings.planner, settings.checkpoint)
+    except (ValueError, FileNotFoundError) as exc:  # a name, file or plug-in the user got wrong: say which
+        print(f"bcssn-sim serve: {exc}", file=sys.stderr)
+        return 2
     reference = make_planner(args.reference_planner) if args.reference_planner else None
     recorder = _recorder(args, planner.name)
     server = Server(settings, planner, recorder=recorder, reference_planner=reference)

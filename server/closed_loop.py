@@ -57,6 +57,13 @@ def world_command(args: argparse.Namespace, endpoint: str, metrics_path: Path) -
 
 def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> int:
     """Run the suite; print the table; write ``args.json``. Returns the world's exit code."""
+    from model.planners.registry import PlannerLoadError, find_planner
+
+    try:
+        find_planner(args.planner)  # an unknown name fails here, not as a server that never starts
+    except PlannerLoadError as exc:
+        print(f"bcssn-sim: {exc}", file=sys.stderr)
+        return 2
     endpoint = args.listen or free_endpoint()
     with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
         stats_path, metrics_path = Path(tmp) / "server.json", Path(tmp) / "world.json"

@@ -3,6 +3,8 @@ plug-in passes when it is built (the interface's attributes, the planner API's m
 
 import argparse
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -54,3 +56,13 @@ def test_planners_command_lists_the_builtins_with_their_raster_needs(tmp_path: P
         "expert": False, "constant-velocity": False, "bcssn": True, "network": True, "onnx": True}
     assert all(rows[name]["origin"] == "built-in" for name in BUILTINS)
     assert f"planner API {PLANNER_API_VERSION}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command, message", [
+    (["eval", "--planner", "no-such-planner", "--episodes", "1", "--no-record"], "bcssn-sim: unknown planner 'no-such-planner'"),
+    (["serve", "--planner", "onnx", "--checkpoint", "absent.onnx", "--no-record"], "bcssn-sim serve: no ONNX model at"),
+])
+def test_a_wrong_planner_on_the_command_line_is_one_line_and_exit_code_2(command, message, tmp_path):
+    result = subprocess.run([sys.executable, "-m", "bcssn_sim.cli", *command], cwd=tmp_path, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 2 and result.stderr.startswith(message) and "Traceback" not in result.stderr
