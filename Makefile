@@ -31,6 +31,7 @@ bench: setup
 	$(BIN)/python bench/bench_models.py --json out/bench_models.json
 	$(BIN)/python bench/bench_closed_loop.py --json out/bench_closed_loop.json
 	$(BIN)/python bench/bench_recording.py --json out/bench_recording.json
+	$(BIN)/python bench/bench_planner_guard.py --json out/bench_planner_guard.json
 
 # The paper's Table 1 on our worlds: expert data (perturbed), every network trained with the same data
 # and the same budget (TABLE_MINUTES of one CPU thread each, two trainings at a time on two cores),

@@ -24,8 +24,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"{row['name']:<{width}}  {_flag(row['needs_raster']):<12}  {row['origin']}"
               + (f"  [{row['note']}]" if row["note"] else ""))
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+        from model.training.checkpoint import atomic_write  # torch, paid only when a file is asked for
+
+        atomic_write(args.json, (json.dumps(rows, indent=2) + "\n").encode())
     return 0
 
 

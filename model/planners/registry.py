@@ -132,14 +132,15 @@ def find_planner(name: str) -> PlannerEntry:
     """The entry ``name`` refers to: a built-in, an installed plug-in, or a ``module:factory``."""
     if name in BUILTINS:
         return BUILTINS[name]
-    plugins = [entry for entry in plugin_entries() if entry.name == name]
+    installed = plugin_entries()
+    plugins = [entry for entry in installed if entry.name == name]
     if len(plugins) > 1:
         raise PlannerLoadError(f"planner {name!r} is registered twice: {'; '.join(e.origin for e in plugins)}")
     if plugins:
         return plugins[0]
     if ":" in name:
         return module_entry(name)
-    known = [*BUILTINS, *sorted({entry.name for entry in plugin_entries()})]
+    known = [*BUILTINS, *sorted({entry.name for entry in installed})]
     raise PlannerLoadError(f"unknown planner {name!r}; known: {', '.join(known)} (or package.module:factory; "
                            f"`bcssn-sim planners` lists them)")
 
