@@ -38,6 +38,7 @@ bench: setup
 	$(BIN)/python bench/bench_models.py --json out/bench_models.json
 	$(BIN)/python bench/bench_closed_loop.py --json out/bench_closed_loop.json
 	$(BIN)/python bench/bench_recording.py --json out/bench_recording.json
+	$(BIN)/python bench/bench_planner_guard.py --json out/bench_planner_guard.json
 
 # Lockstep round trip of the Unity package's C# client against the Python reference client (needs mono).
 bench-csharp: setup csharp-toolchain

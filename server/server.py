@@ -32,7 +32,7 @@ from bridge.convert import road_map_from_message
 from bridge.session import open_session
 from model.planners.base import Planner
 from model.scene import RoadMap
-from server.pipeline import PlanningPipeline, StepRequest, StepResult
+from server.pipeline import PlannerError, PlanningPipeline, StepRequest, StepResult
 from server.settings import ServerSettings
 from server.worlds import WorldRegistry, WorldState
 from unity_protocol import keys
@@ -124,7 +124,7 @@ class Server:
         keys.validate_server_id(self.server_id)
         self.planner = planner
         self.recorder = _background(recorder)
-        self.pipeline = PlanningPipeline(planner, reference=reference_planner)
+        self.pipeline = PlanningPipeline(planner, reference=reference_planner, budget_ms=settings.planner_budget_ms)
         self.worlds = WorldRegistry(idle_timeout_s=settings.idle_timeout_s)
         self.batch_sizes: deque[int] = deque(maxlen=10_000)  # the latest batches; totals below cover them all
         self._batches, self._planned = 0, 0
@@ -355,6 +355,14 @@ class Server:
             return
         try:
             results = self.pipeline.plan_batch([_request(p) for p in pending])
+        except PlannerError as exc:  # the planner's fault, classified by the pipeline: a refusal, no traceback
+            if exc.code == ErrorCode.PLANNER_FAILED and len(pending) > 1:
+                for p in pending:  # one world's scene may be what broke it: the others still get their plans
+                    self._plan([p])
+            else:  # a timeout is the planner's, not a world's: planning each alone would only wait longer
+                for p in pending:
+                    self._refuse_step(p, exc)
+            return
         except Exception as exc:
             if len(pending) == 1:
                 log.warning("planning failed for world %s: %s", pending[0].world_id,

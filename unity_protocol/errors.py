@@ -15,6 +15,8 @@ class ErrorCode(str, Enum):
     NO_MAP = "no_map"  # the planner needs a map and none was sent for this episode
     WORLD_EXISTS = "world_exists"  # another live session already holds this world id
     INTERNAL = "internal"  # the server failed; the world may retry
+    PLANNER_FAILED = "planner_failed"  # the planner raised, or returned a wrong shape or NaN: brake (fallback)
+    PLANNER_TIMEOUT = "planner_timeout"  # the planner overran the server's budget: brake (fallback)
 
 
 MAX_ERROR_TEXT = 300
