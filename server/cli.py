@@ -85,7 +85,7 @@ def _serve(args: argparse.Namespace) -> int:
         overrides["planner_budget_ms"] = args.planner_budget_ms
     settings = ServerSettings(**overrides)
     try:
-        planner = make_planner(settings.planner, settings.checkpoint)
+        planner = make_planner(settings.planner, settings.checkpoint, safety=args.safety)
     except (ValueError, FileNotFoundError) as exc:  # a name, file or plug-in the user got wrong: say which
         print(f"bcssn-sim serve: {exc}", file=sys.stderr)
         return 2

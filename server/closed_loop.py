@@ -37,6 +37,8 @@ def server_command(args: argparse.Namespace, endpoint: str, stats_path: Path, re
                "--stats-json", str(stats_path), "--log-level", "WARNING"]
     if args.checkpoint:
         command += ["--checkpoint", str(args.checkpoint)]
+    if args.safety:
+        command.append("--safety")
     if args.no_record:
         command.append("--no-record")
     elif args.record:

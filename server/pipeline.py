@@ -22,8 +22,9 @@ from model.scene import RoadMap, SceneFrame
 from server.perception import CameraTracker
 from dynamics import ControllerMemory, TrajectoryController, VehicleState
 from dynamics import forces as vehicle_forces
-from unity_protocol.errors import ErrorCode, ProtocolError
-from unity_protocol.messages import TRAJECTORY_DT_S, Action, Observation, VehicleParams
+from model.planners.safety import SafetyLayer
+from unity_protocol.errors import ErrorCode, ProtocolError, bounded
+from unity_protocol.messages import TRAJECTORY_DT_S, Action, Observation, SafetyVerdict, VehicleParams
 
 
 @dataclass(frozen=True)
@@ -62,7 +63,9 @@ class PlanningPipeline:
         inputs = [planning_input(self.planner, s, r.road_map, r.observation.raster) for r, s in zip(requests, scenes)]
         trajectories = self.guard.plan(inputs)
         latency_ms = (time.perf_counter() - started) * 1e3
-        results = [self._result(r, i.scene, i.raster, t, latency_ms) for r, i, t in zip(requests, inputs, trajectories)]
+        verdicts = safety_verdicts(self.planner, len(inputs))
+        results = [self._result(r, i.scene, i.raster, t, latency_ms, v)
+                   for r, i, t, v in zip(requests, inputs, trajectories, verdicts)]
         if self.reference is None:
             return results
         errors = displacement_errors(trajectories, np.asarray(self.reference.plan(inputs)))
@@ -75,7 +78,7 @@ class PlanningPipeline:
         return scene_from_observation(obs)
 
     def _result(self, request: StepRequest, scene: SceneFrame, raster: np.ndarray | None, trajectory: np.ndarray,
-                latency_ms: float) -> StepResult:
+                latency_ms: float, safety: SafetyVerdict | None) -> StepResult:
         obs = request.observation
         ego = obs.ego
         state = VehicleState.from_world_velocity(ego.x_m, ego.y_m, ego.yaw_rad, ego.vx_mps, ego.vy_mps,
@@ -89,11 +92,19 @@ class PlanningPipeline:
             trajectory_world=waypoints(trajectory_to_world(trajectory, scene.ego_xy_m, scene.ego_yaw_rad)),
             controls=control.controls,
             planner_latency_ms=latency_ms,
+            safety=safety,
         )
         forces_n = {"drive": forces.drive_n, "brake": forces.brake_n, "drag": forces.drag_n,
                     "rolling": forces.rolling_n, "grade": forces.grade_n}
         return StepResult(action=action, scene=scene, raster=raster, forces_n=forces_n,
                           controller_memory=control.memory)
+
+
+def safety_verdicts(planner: Planner, count: int) -> list[SafetyVerdict | None]:
+    """What a safety layer decided for each plan of the batch just planned (None without a layer)."""
+    if not isinstance(planner, SafetyLayer) or len(planner.last_decisions) != count:
+        return [None] * count
+    return [SafetyVerdict(action=d.action, reason=bounded(d.reason, 256), ttc_s=d.ttc_s) for d in planner.last_decisions]
 
 
 def displacement_errors(trajectories: np.ndarray, reference: np.ndarray) -> list[tuple[float, float]]:

@@ -61,3 +61,31 @@ def test_a_plan_past_the_steering_limit_is_replaced():
     plan = np.stack([radius * np.sin(theta), radius * (1 - np.cos(theta)), theta], 1)
     decision = check_plan(plan, PlanningInput(scene(0.0, 10.0), straight_road()), SafetyLayer(ExpertPlanner()).config)
     assert decision.intervened and decision.reason.startswith("infeasible: curvature"), decision
+
+
+def test_the_server_says_in_each_action_what_the_layer_did(tmp_path):
+    from bridge.client import WorldClient
+    from model.planners.registry import make_planner
+    from server.closed_loop import free_endpoint
+    from server.server import Server
+    from server.settings import ServerSettings
+    from unity_protocol.messages import AgentBox, EgoState, Observation, WorldHello
+
+    from tests.test_server import straight_map
+
+    endpoint = free_endpoint()
+    planner = make_planner("constant-velocity", safety=True)
+    assert planner.name == "constant-velocity+safety"
+    with Server(ServerSettings(listen=[endpoint]), planner), \
+            WorldClient(WorldHello(world_id="careful"), connect=[endpoint]) as world:
+        world.send_map(straight_map("careful"))
+        verdicts = []
+        for gap_m in (200.0, 15.0):  # a stopped car far ahead, then close ahead
+            observation = Observation(world_id="careful", episode_id=0, step=len(verdicts), sim_time_s=0.0,
+                                      ego=EgoState(x_m=0.0, y_m=0.0, yaw_rad=0.0, vx_mps=12.0, vy_mps=0.0),
+                                      agents=[AgentBox(track_id=1, x_m=gap_m, y_m=0.0, yaw_rad=0.0, length_m=4.5,
+                                                       width_m=1.9)])
+            verdicts.append(world.step(observation))
+    assert verdicts[0].safety.action == "passed" and verdicts[0].controls.brake_force_n == 0.0
+    assert verdicts[1].safety.action == "replaced" and verdicts[1].safety.reason == "collision"
+    assert verdicts[1].controls.brake_force_n > 0.0

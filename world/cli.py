@@ -117,7 +117,7 @@ def run_lane_keeping(args: argparse.Namespace) -> int:
     from model.planners.registry import make_planner
     from world.lane_keeping import lane_keeping_response
 
-    planner = make_planner(args.planner, args.checkpoint)
+    planner = make_planner(args.planner, args.checkpoint, safety=args.safety)
     response = lane_keeping_response(planner, args.episodes, args.seed)
     print(f"{args.planner}{'' if args.checkpoint is None else f' ({args.checkpoint})'}: plan end y = "
           f"{response.offset_gain:+.3f} * offset_m {response.heading_gain_per_rad:+.2f} * heading_rad "

@@ -145,8 +145,18 @@ def find_planner(name: str) -> PlannerEntry:
                            f"`bcssn-sim planners` lists them)")
 
 
-def make_planner(name: str, checkpoint: Path | None = None) -> Planner:
-    """Build a planner by name (see the module docstring) and check that it is one."""
+def make_planner(name: str, checkpoint: Path | None = None, safety: bool = False) -> Planner:
+    """Build a planner by name (see the module docstring) and check that it is one; ``safety`` wraps it in the
+    safety layer (model.planners.safety)."""
+    planner = _make_planner(name, checkpoint)
+    if not safety:
+        return planner
+    from model.planners.safety import SafetyLayer
+
+    return SafetyLayer(planner)
+
+
+def _make_planner(name: str, checkpoint: Path | None) -> Planner:
     entry = find_planner(name)
     try:
         factory = entry.load()
@@ -184,3 +194,6 @@ def add_planner_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", type=Path,
                         help="passed to the planner's factory: a learned planner's weights (default for bcssn: the "
                              "shipped checkpoint), the .onnx file for onnx")
+    parser.add_argument("--safety", action="store_true",
+                        help="check every plan for collisions and feasibility and replace failing ones by the "
+                             "expert's in-lane braking fallback (the planner's name gets '+safety')")
