@@ -15,15 +15,15 @@ VIEWERS = ("none", "spawn", "web")
 def configure_serve(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", action="append", metavar="ENDPOINT",
                         help=f"Zenoh endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT})")
-    parser.add_argument("--connect", action="append", metavar="ENDPOINT", default=[],
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT", default=None,
                         help="join an existing Zenoh router network at ENDPOINT (repeatable) instead of being the router")
     parser.add_argument("--server-id", default=None,
                         help="this server's id on the Zenoh network (default: host-pid-random; unique per process)")
     parser.add_argument("--idle-timeout", type=float, default=None, metavar="S",
                         help="forget a world that holds no liveliness token after S seconds of silence (default 60)")
     add_zenoh_config_argument(parser)
-    add_planner_arguments(parser)
-    _recording_args(parser)
+    add_planner_arguments(parser, default=None)
+    _recording_args(parser, viewer_default=None)
     parser.add_argument("--reference-planner", default=None,
                         help="also run this planner on every step and report ADE/FDE against it (e.g. expert)")
     parser.add_argument("--planner-budget-ms", type=float, default=None, metavar="MS",
@@ -44,11 +44,12 @@ def configure_eval(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(run=_eval)
 
 
-def _recording_args(parser: argparse.ArgumentParser) -> None:
+def _recording_args(parser: argparse.ArgumentParser, viewer_default: str | None = "none") -> None:
     parser.add_argument("--record", type=Path, help="Rerun recording path (default: runs/<time>-<planner>.rrd)")
     parser.add_argument("--no-record", action="store_true", help="do not write a Rerun recording")
-    parser.add_argument("--viewer", choices=VIEWERS, default="none",
-                        help="show the session live: spawn a native viewer, serve a web viewer on 127.0.0.1, or none")
+    parser.add_argument("--viewer", choices=VIEWERS, default=viewer_default,
+                        help="show the session live: spawn a native viewer, serve a web viewer on 127.0.0.1, or none "
+                             "(default none)")
 
 
 def _closed_loop_args(parser: argparse.ArgumentParser, default_episodes: int) -> None:
@@ -75,22 +76,17 @@ def _serve(args: argparse.Namespace) -> int:
     from server.settings import ServerSettings
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    overrides = {"planner": args.planner, "checkpoint": args.checkpoint, "connect": args.connect,
-                 "viewer": args.viewer, "server_id": args.server_id, "zenoh_config": args.zenoh_config}
-    if args.listen:
-        overrides["listen"] = args.listen
-    if args.idle_timeout is not None:
-        overrides["idle_timeout_s"] = args.idle_timeout
-    if args.planner_budget_ms is not None:
-        overrides["planner_budget_ms"] = args.planner_budget_ms
-    settings = ServerSettings(**overrides)
+    given = {field: getattr(args, flag) for flag, field in _SERVE_SETTINGS.items() if getattr(args, flag) is not None}
+    if args.no_record:
+        given["recording"] = False
+    settings = ServerSettings(**given)
     try:
-        planner = make_planner(settings.planner, settings.checkpoint, safety=args.safety)
+        planner = make_planner(settings.planner, settings.checkpoint, safety=settings.safety)
     except (ValueError, FileNotFoundError) as exc:  # a name, file or plug-in the user got wrong: say which
         print(f"bcssn-sim serve: {exc}", file=sys.stderr)
         return 2
     reference = make_planner(args.reference_planner) if args.reference_planner else None
-    recorder = _recorder(args, planner.name)
+    recorder = _recorder(settings, planner.name)
     server = Server(settings, planner, recorder=recorder, reference_planner=reference)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: server.request_stop())
@@ -108,12 +104,18 @@ def _serve(args: argparse.Namespace) -> int:
     return 0
 
 
-def _recorder(args: argparse.Namespace, planner_name: str):
-    if args.no_record:
+# serve's flag -> the ServerSettings field it overrides when given
+_SERVE_SETTINGS = {"listen": "listen", "connect": "connect", "server_id": "server_id", "idle_timeout": "idle_timeout_s",
+                   "zenoh_config": "zenoh_config", "planner": "planner", "checkpoint": "checkpoint", "safety": "safety",
+                   "record": "record", "viewer": "viewer", "planner_budget_ms": "planner_budget_ms"}
+
+
+def _recorder(settings, planner_name: str):
+    if not settings.recording:
         return None
     from server.recording import SessionRecorder
 
-    return SessionRecorder(name=planner_name, path=args.record, viewer=args.viewer)
+    return SessionRecorder(name=planner_name, path=settings.record, viewer=settings.viewer)
 
 
 def _demo(args: argparse.Namespace) -> int:

@@ -1,4 +1,5 @@
-"""Server settings (pydantic-settings: flags override ``BCSSN_*`` environment variables)."""
+"""Server settings (pydantic-settings): ``BCSSN_*`` environment variables, and over them the flags of
+``bcssn-sim serve`` that were given (a flag left out leaves the environment's value, or the default here)."""
 
 from pathlib import Path
 from typing import Literal
@@ -7,6 +8,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from bridge.session import DEFAULT_ENDPOINT
+from model.planners.registry import DEFAULT_PLANNER
 from unity_protocol.codec import DEFAULT_MAX_MESSAGE_BYTES
 
 
@@ -17,12 +19,14 @@ class ServerSettings(BaseSettings):
                                      f"{DEFAULT_ENDPOINT}; with connect or a zenoh_config: none of ours)")
     connect: list[str] = Field(default_factory=list,
                                description="join an existing Zenoh router network instead (the server becomes a peer)")
-    planner: str = "expert"
+    planner: str = Field(DEFAULT_PLANNER, description="a planner name, plug-in or package.module:factory")
     checkpoint: Path | None = None
+    safety: bool = Field(False, description="wrap the planner in the safety layer")
     max_message_bytes: int = Field(DEFAULT_MAX_MESSAGE_BYTES, gt=0)
     batch_window_ms: float = Field(1.0, ge=0, description="after the first request, wait this long for others to batch")
     planner_budget_ms: float = Field(2000.0, ge=0, description="a plan slower than this is answered planner_timeout; 0: no limit")
-    record: Path | None = Field(None, description=".rrd path; None = no recording")
+    recording: bool = Field(True, description="record the session with Rerun")
+    record: Path | None = Field(None, description="where to write the .rrd (default runs/<time>-<planner>.rrd)")
     viewer: Literal["none", "spawn", "web"] = "none"
     server_id: str | None = Field(None, description="this server's id on the mesh (default: host-pid-random)")
     zenoh_config: Path | None = Field(None, description="a Zenoh JSON5 config (TLS, user/password, ACL) that our "
