@@ -24,23 +24,30 @@ is the centre of pixel ``image[112, 56]``. Ahead of the ego is to the right, the
     row 223+--------------------+----------------------------------+
                               (+y, the ego's left, points up)
 
-Drawing: agents and the ego are filled oriented boxes (length along their yaw, width across),
-anti-aliased with sub-pixel precision, corrected for cv2's anti-aliasing so that a box's pixel sum is
-its area (l5kit's boxes come out about 1.3 px too long and too wide). The agents channel holds every
-agent of the frame (callers filter first, e.g. l5kit's label filter). Map: lane areas (the polygon
-between the left and the right boundary) filled, both boundaries drawn as lane lines, crosswalks
-drawn as closed outlines, as l5kit's semantic rasterizer does (no traffic-light colours: a SceneFrame
-carries none).
+Drawing, as l5kit does it: agents and the ego are oriented boxes (length along their yaw, width
+across), all of a channel's boxes filled by one anti-aliased ``cv2.fillPoly`` at 1/512 px (``shift=9``,
+coordinates truncated as l5kit truncates them). The anti-aliased edge reaches past the outline, so a
+box covers about 1.3 px more than its size in each direction, and where two boxes of one channel
+overlap the single even-odd fill leaves their intersection empty: both are l5kit's behaviour, kept so
+that a network trained on l5kit's rasters sees the same picture here. The agents channel holds every
+agent of the frame (callers filter first, e.g. l5kit's label filter).
 
-Deviation from l5kit, on purpose: the map background is black (0), not white, so an absent map is
-three all-zero channels, like an empty agents channel. l5kit's near-black road colour would vanish
-on black, so lane areas are a mid grey; lane lines and crosswalks keep l5kit's colours. Overlapping
-agent boxes are each filled (l5kit's single ``fillPoly`` call leaves their intersection empty).
+Map: every lane's two boundaries are resampled to 20 points each (l5kit's ``INTER_ENSURE_LEN``), the
+lane area between them filled lane by lane, both boundaries drawn as lane lines coloured by the state
+of the active traffic-light face that controls the lane (red, yellow, green; l5kit's lane colour
+otherwise), crosswalks drawn as closed outlines. Two palettes (``RasterConfig.map_style``):
+
+- ``"l5kit"``: l5kit's ``py_semantic`` exactly: white background, anti-aliased near-black road.
+- ``"dark"`` (the default, what the shipped checkpoints were trained on): black background, so an
+  absent map is three all-zero channels like an empty agents channel, and a mid-grey road filled
+  without anti-aliasing; lane lines and crosswalks in l5kit's colours.
 """
 
 import threading
 from collections import OrderedDict
+from collections.abc import Collection
 from dataclasses import dataclass
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -50,26 +57,45 @@ from model.scene import RoadMap, SceneFrame
 NUM_CHANNELS = 5
 CHANNEL_NAMES: tuple[str, ...] = ("agents", "ego", "map_r", "map_g", "map_b")
 
-LANE_AREA_RGB: tuple[int, int, int] = (128, 128, 128)
 LANE_LINE_RGB: tuple[int, int, int] = (255, 217, 82)  # l5kit's lane colour without traffic light
 CROSSWALK_RGB: tuple[int, int, int] = (255, 117, 69)  # l5kit's crosswalk colour
+# l5kit's lane colours under an active traffic-light face of each colour (``RoadMap.face_colors``).
+FACE_RGB: dict[str, tuple[int, int, int]] = {"red": (255, 0, 0), "green": (0, 255, 0), "yellow": (255, 255, 0)}
+BOUNDARY_POINTS = 20  # l5kit resamples both boundaries of every lane to this many points
+
+
+@dataclass(frozen=True)
+class MapStyle:
+    """How the map channels are painted (RGB, 0..255)."""
+
+    background: int
+    road_rgb: tuple[int, int, int]
+    road_line_type: int  # cv2 line type of the lane-area fill
+    boundary_points: int | None  # resample each lane boundary to this many points (None: as the map has them)
+
+
+MAP_STYLES: dict[str, MapStyle] = {
+    "l5kit": MapStyle(background=255, road_rgb=(17, 17, 31), road_line_type=cv2.LINE_AA,
+                      boundary_points=BOUNDARY_POINTS),
+    "dark": MapStyle(background=0, road_rgb=(128, 128, 128), road_line_type=cv2.LINE_8,
+                     boundary_points=None),
+}
+LANE_AREA_RGB: tuple[int, int, int] = MAP_STYLES["dark"].road_rgb
 
 # cv2 draws integer coordinates; with ``shift`` bits they are fixed point, i.e. 1/512 px precision.
 _CV2_SHIFT = 9
 _CV2_SCALE = float(1 << _CV2_SHIFT)
 _PREPARED_MAP_CACHE_SIZE = 32
-# cv2's anti-aliased fill grows a polygon by about this much on every side (measured against exact
-# pixel coverage of random boxes); boxes are shrunk by it first so their drawn area is their true area.
-_CV2_AA_GROWTH_PX = 0.65
 
 
 @dataclass(frozen=True)
 class RasterConfig:
-    """Raster geometry. ``ego_center`` is (from the left, from the bottom) as fractions of the size."""
+    """Raster geometry and map palette. ``ego_center`` is (from the left, from the bottom) as fractions of the size."""
 
     size_px: int = 224
     pixel_size_m: float = 0.5
     ego_center: tuple[float, float] = (0.25, 0.5)
+    map_style: Literal["l5kit", "dark"] = "dark"
 
     @property
     def radius_m(self) -> float:
@@ -81,6 +107,7 @@ class RasterConfig:
 
 
 DEFAULT_CONFIG = RasterConfig()
+L5KIT_CONFIG = RasterConfig(map_style="l5kit")
 
 
 def raster_from_ego(config: RasterConfig = DEFAULT_CONFIG) -> np.ndarray:
@@ -107,8 +134,9 @@ def _apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def _fixed_point(points_px: np.ndarray) -> np.ndarray:
-    """Float pixel coordinates -> int32 for cv2 calls with ``shift=_CV2_SHIFT``."""
-    return np.round(points_px * _CV2_SCALE).astype(np.int32)
+    """Float pixel coordinates -> int32 for cv2 calls with ``shift=_CV2_SHIFT``, truncated toward zero as l5kit
+    does (rounding would move edges by up to 1/1024 px and change anti-aliased pixels by one level)."""
+    return (points_px * _CV2_SCALE).astype(np.int32)
 
 
 def box_corners_world(xy_m: np.ndarray, yaw_rad: np.ndarray, extent_m: np.ndarray) -> np.ndarray:
@@ -124,7 +152,7 @@ def box_corners_world(xy_m: np.ndarray, yaw_rad: np.ndarray, extent_m: np.ndarra
 
 def _draw_boxes(image: np.ndarray, matrix: np.ndarray, xy_m: np.ndarray, yaw_rad: np.ndarray,
                 extent_m: np.ndarray, ego_xy_m: np.ndarray, config: RasterConfig) -> None:
-    """Fill the boxes near the ego into the uint8 single-channel ``image`` (255 inside)."""
+    """Fill the boxes near the ego into the uint8 single-channel ``image`` (255 inside), in one call."""
     xy_m = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
     if len(xy_m) == 0:
         return
@@ -134,10 +162,8 @@ def _draw_boxes(image: np.ndarray, matrix: np.ndarray, xy_m: np.ndarray, yaw_rad
     near = np.hypot(*(xy_m - ego_xy_m).T) < reach
     if not near.any():
         return
-    drawn_extent_m = np.maximum(extent_m[near] - 2.0 * _CV2_AA_GROWTH_PX * config.pixel_size_m, 0.0)
-    corners = box_corners_world(xy_m[near], np.asarray(yaw_rad, dtype=np.float64).reshape(-1)[near], drawn_extent_m)
-    for box in _fixed_point(_apply(matrix, corners)):
-        cv2.fillConvexPoly(image, box, 255, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
+    corners = box_corners_world(xy_m[near], np.asarray(yaw_rad, dtype=np.float64).reshape(-1)[near], extent_m[near])
+    cv2.fillPoly(image, list(_fixed_point(_apply(matrix, corners))), 255, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
 
 
 @dataclass(frozen=True)
@@ -145,10 +171,12 @@ class PreparedMap:
     """A RoadMap in arrays made for fast culling and drawing (world frame, metres)."""
 
     lane_areas: tuple[np.ndarray, ...]  # (K, 2) polygon per lane: left boundary, then right reversed
-    lane_lines: tuple[np.ndarray, ...]  # (K, 2) boundary polylines, two per lane
+    lane_lines: tuple[np.ndarray, ...]  # (K, 2) boundary polylines, two per lane: left, right reversed
     crosswalks: tuple[np.ndarray, ...]  # (K, 2) closed outlines
     lane_bounds: np.ndarray  # (L, 2, 2) [[x_min, y_min], [x_max, y_max]] per lane area
     crosswalk_bounds: np.ndarray  # (C, 2, 2)
+    lane_controls: tuple[tuple[str, ...], ...]  # per lane: ids of the traffic-light faces that control it
+    face_colors: dict[str, str]  # face id -> "red" | "yellow" | "green"
 
 
 def _bounds(polygons: tuple[np.ndarray, ...]) -> np.ndarray:
@@ -157,31 +185,44 @@ def _bounds(polygons: tuple[np.ndarray, ...]) -> np.ndarray:
     return np.stack([np.stack([p.min(axis=0), p.max(axis=0)]) for p in polygons])
 
 
-def prepare_map(road_map: RoadMap) -> PreparedMap:
-    """Precompute lane polygons, lane lines and bounding boxes of ``road_map`` (done once per map)."""
+def resample_polyline(points: np.ndarray, count: int) -> np.ndarray:
+    """(count, 2) points evenly spaced along the polyline ``points`` (K, 2), both ends kept (l5kit's
+    ``INTER_ENSURE_LEN``)."""
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=-1))])
+    steps = np.linspace(0.0, along[-1], count)
+    return np.stack([np.interp(steps, along, points[:, 0]), np.interp(steps, along, points[:, 1])], axis=-1)
+
+
+def prepare_map(road_map: RoadMap, style: MapStyle = MAP_STYLES["dark"]) -> PreparedMap:
+    """Precompute lane polygons, lane lines and bounding boxes of ``road_map`` (done once per map and style)."""
     lefts = [np.asarray(b, dtype=np.float64).reshape(-1, 2) for b in road_map.left_boundaries]
     rights = [np.asarray(b, dtype=np.float64).reshape(-1, 2) for b in road_map.right_boundaries]
+    if style.boundary_points is not None:
+        lefts = [resample_polyline(line, style.boundary_points) for line in lefts]
+        rights = [resample_polyline(line, style.boundary_points) for line in rights]
     lane_areas = tuple(np.concatenate([left, right[::-1]]) for left, right in zip(lefts, rights))
-    lane_lines = tuple(line for pair in zip(lefts, rights) for line in pair)
+    lane_lines = tuple(line for left, right in zip(lefts, rights) for line in (left, right[::-1]))
     crosswalks = tuple(np.asarray(c, dtype=np.float64).reshape(-1, 2) for c in road_map.crosswalks)
-    return PreparedMap(lane_areas, lane_lines, crosswalks, _bounds(lane_areas), _bounds(crosswalks))
+    controls = tuple(road_map.lane_traffic_controls) or ((),) * len(lane_areas)
+    return PreparedMap(lane_areas, lane_lines, crosswalks, _bounds(lane_areas), _bounds(crosswalks),
+                       controls, dict(road_map.face_colors))
 
 
-# id(road_map) -> (road_map, prepared). Holding road_map keeps its id from being reused. The lock
-# makes the LRU bookkeeping safe for a server that rasterizes several worlds from several threads.
-_prepared_maps: "OrderedDict[int, tuple[RoadMap, PreparedMap]]" = OrderedDict()
+# (id(road_map), style name) -> (road_map, prepared). Holding road_map keeps its id from being reused.
+# The lock makes the LRU bookkeeping safe for a server that rasterizes several worlds from several threads.
+_prepared_maps: "OrderedDict[tuple[int, str], tuple[RoadMap, PreparedMap]]" = OrderedDict()
 _prepared_maps_lock = threading.Lock()
 
 
-def prepared_map(road_map: RoadMap) -> PreparedMap:
+def prepared_map(road_map: RoadMap, map_style: str = "dark") -> PreparedMap:
     """``prepare_map`` with a small LRU cache keyed by object identity (RoadMap holds arrays: unhashable)."""
-    key = id(road_map)
+    key = (id(road_map), map_style)
     with _prepared_maps_lock:
         hit = _prepared_maps.get(key)
         if hit is not None and hit[0] is road_map:
             _prepared_maps.move_to_end(key)
             return hit[1]
-    prepared = prepare_map(road_map)
+    prepared = prepare_map(road_map, MAP_STYLES[map_style])
     with _prepared_maps_lock:
         _prepared_maps[key] = (road_map, prepared)
         while len(_prepared_maps) > _PREPARED_MAP_CACHE_SIZE:
@@ -213,18 +254,31 @@ def _to_raster(polylines: list[np.ndarray], matrix: np.ndarray) -> list[np.ndarr
     return np.split(stacked, np.cumsum([len(p) for p in polylines])[:-1])
 
 
-def _draw_map(image: np.ndarray, matrix: np.ndarray, prepared: PreparedMap, config: RasterConfig) -> None:
-    """Lane areas, lane lines and crosswalks into the uint8 RGB ``image``."""
+def _lane_colour(controls: tuple[str, ...], prepared: PreparedMap, active_faces: Collection[str]) -> tuple[int, ...]:
+    """l5kit's lane colour: that of an active face controlling the lane (the last by id if several), else the
+    plain lane colour."""
+    colour = LANE_LINE_RGB
+    for face in sorted(set(controls).intersection(active_faces)):
+        colour = FACE_RGB.get(prepared.face_colors.get(face, ""), colour)
+    return colour
+
+
+def _draw_map(image: np.ndarray, matrix: np.ndarray, prepared: PreparedMap, config: RasterConfig,
+              active_faces: Collection[str]) -> None:
+    """Lane areas, lane lines and crosswalks into the uint8 RGB ``image``, in l5kit's order."""
+    style = MAP_STYLES[config.map_style]
     view = _view_bounds_world(matrix, config)
     lanes = _visible(prepared.lane_bounds, view)
-    areas = _to_raster([prepared.lane_areas[i] for i in lanes], matrix)
-    # One fillPoly per lane: a single call would XOR overlapping lanes (junctions) into holes. No
-    # anti-aliasing: the area's edges are the boundaries, drawn anti-aliased on top, and it halves the cost.
-    for area in areas:
-        cv2.fillPoly(image, [area], LANE_AREA_RGB, lineType=cv2.LINE_8, shift=_CV2_SHIFT)
-    lines = _to_raster([prepared.lane_lines[j] for i in lanes for j in (2 * i, 2 * i + 1)], matrix)
-    if lines:
-        cv2.polylines(image, lines, False, LANE_LINE_RGB, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
+    # One fillPoly per lane: a single call would XOR overlapping lanes (junctions) into holes.
+    for area in _to_raster([prepared.lane_areas[i] for i in lanes], matrix):
+        cv2.fillPoly(image, [area], style.road_rgb, lineType=style.road_line_type, shift=_CV2_SHIFT)
+    # Lines of one colour in one call, colours in the order their first lane comes (as l5kit draws them).
+    by_colour: dict[tuple[int, ...], list[np.ndarray]] = {}
+    for i in lanes:
+        lines = by_colour.setdefault(_lane_colour(prepared.lane_controls[i], prepared, active_faces), [])
+        lines.extend(prepared.lane_lines[2 * i: 2 * i + 2])
+    for colour, lines in by_colour.items():
+        cv2.polylines(image, _to_raster(lines, matrix), False, colour, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
     crossings = _to_raster([prepared.crosswalks[i] for i in _visible(prepared.crosswalk_bounds, view)], matrix)
     if crossings:
         cv2.polylines(image, crossings, True, CROSSWALK_RGB, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
@@ -242,20 +296,24 @@ def render_boxes(frame: SceneFrame, matrix: np.ndarray, config: RasterConfig = D
     return np.stack([agents, ego], axis=-1)
 
 
-def render_map(road_map: RoadMap, matrix: np.ndarray, config: RasterConfig = DEFAULT_CONFIG) -> np.ndarray:
-    """(H, W, 3) uint8 RGB map channels; ``matrix`` is ``raster_from_world`` of the ego to centre on."""
-    image = np.zeros((config.size_px, config.size_px, 3), dtype=np.uint8)
-    _draw_map(image, matrix, prepared_map(road_map), config)
+def render_map(road_map: RoadMap, matrix: np.ndarray, config: RasterConfig = DEFAULT_CONFIG,
+               active_faces: Collection[str] = ()) -> np.ndarray:
+    """(H, W, 3) uint8 RGB map channels; ``matrix`` is ``raster_from_world`` of the ego to centre on;
+    ``active_faces``: ids of the traffic-light faces that are on in this frame."""
+    image = np.full((config.size_px, config.size_px, 3), MAP_STYLES[config.map_style].background, dtype=np.uint8)
+    _draw_map(image, matrix, prepared_map(road_map, config.map_style), config, active_faces)
     return image
 
 
-def rasterize(frame: SceneFrame, road_map: RoadMap, config: RasterConfig = DEFAULT_CONFIG) -> np.ndarray:
-    """(H, W, 5) float32 raster in [0, 1] of ``frame`` centred on its ego, channels ``CHANNEL_NAMES``."""
+def rasterize(frame: SceneFrame, road_map: RoadMap, config: RasterConfig = DEFAULT_CONFIG,
+              active_faces: Collection[str] = ()) -> np.ndarray:
+    """(H, W, 5) float32 raster in [0, 1] of ``frame`` centred on its ego, channels ``CHANNEL_NAMES``;
+    ``active_faces``: ids of the frame's active traffic-light faces (lanes they control change colour)."""
     matrix = raster_from_world(np.asarray(frame.ego_xy_m, dtype=np.float64)[:2], frame.ego_yaw_rad, config)
     size = config.size_px
     # Writing the uint8 layers into one preallocated float image is the cheapest conversion (~0.25 ms).
     image = np.empty((size, size, NUM_CHANNELS), dtype=np.float32)
     image[..., :2] = render_boxes(frame, matrix, config)
-    image[..., 2:] = render_map(road_map, matrix, config)
+    image[..., 2:] = render_map(road_map, matrix, config, active_faces)
     image *= np.float32(1.0 / 255.0)
     return image

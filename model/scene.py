@@ -15,7 +15,14 @@ AGENT_CLASSES: tuple[str, ...] = ("car", "truck", "cyclist", "pedestrian", "unkn
 
 @dataclass(frozen=True)
 class RoadMap:
-    """Lanes and crosswalks of an episode, world frame. Polylines are (K, 2) float arrays in metres."""
+    """Lanes and crosswalks of an episode, world frame. Polylines are (K, 2) float arrays in metres.
+
+    From l5kit's semantic map (the mock world has none of these; each may be an empty tuple):
+    ``adjacent_lanes`` holds per lane the ids of its lane-change neighbours (left, right; "" for none),
+    ``lane_traffic_controls`` per lane the ids of the traffic-control elements that govern it (traffic-
+    light faces among them), and ``face_colors`` pairs each traffic-light face id with its colour, "red",
+    "yellow" or "green". Which faces are on changes every frame and comes with the frame, not the map.
+    """
 
     lane_ids: tuple[str, ...] = ()
     centerlines: tuple[np.ndarray, ...] = ()
@@ -25,6 +32,9 @@ class RoadMap:
     speed_limits_mps: tuple[float, ...] = ()
     crosswalks: tuple[np.ndarray, ...] = ()
     route: tuple[str, ...] = ()
+    adjacent_lanes: tuple[tuple[str, str], ...] = ()
+    lane_traffic_controls: tuple[tuple[str, ...], ...] = ()
+    face_colors: tuple[tuple[str, str], ...] = ()
 
     def lane_index(self, lane_id: str) -> int:
         return self.lane_ids.index(lane_id)

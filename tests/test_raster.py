@@ -3,12 +3,14 @@
 import numpy as np
 import pytest
 
-from model.raster import (CROSSWALK_RGB, LANE_AREA_RGB, LANE_LINE_RGB, RasterConfig, prepared_map, raster_from_world,
-                          rasterize)
+from model.raster import (CROSSWALK_RGB, FACE_RGB, L5KIT_CONFIG, LANE_AREA_RGB, LANE_LINE_RGB, MAP_STYLES, RasterConfig,
+                          prepared_map, raster_from_world, rasterize, resample_polyline)
 from model.scene import EMPTY_MAP, RoadMap, SceneFrame, ego_to_world
 
 EGO_EXTENT_M = np.array([4.869, 1.852])
 EGO_ROW, EGO_COL = 112, 56  # pixel centre of the ego for the default 224 px, 0.5 m, (0.25, 0.5) raster
+# cv2's anti-aliased fill (l5kit's box drawing) reaches 0.5 to 1 px past each side of a polygon (pixel phase).
+AA_GROWTH_PX = (1.0, 2.0)
 
 
 def make_frame(ego_xy=(0.0, 0.0), ego_yaw=0.0, agents_ego_xy=(), agents_rel_yaw=(), agents_extent=()) -> SceneFrame:
@@ -47,14 +49,15 @@ def test_shape_dtype_range_and_empty_channels():
 
 
 @pytest.mark.parametrize("ego_yaw", [0.0, 0.7, -2.5])
-def test_ego_box_is_centred_at_l5kit_pixel_with_its_true_size(ego_yaw):
+def test_ego_box_is_centred_at_l5kit_pixel_and_grown_by_the_anti_aliased_edge(ego_yaw):
     ego = rasterize(make_frame(ego_xy=(123.4, -56.7), ego_yaw=ego_yaw), EMPTY_MAP)[..., 1]
     row, col = centroid_rc(ego)
     assert row == pytest.approx(EGO_ROW, abs=0.05) and col == pytest.approx(EGO_COL, abs=0.05)
-    # The ego always points right: its length runs along the row, its width along the column.
-    assert ego[EGO_ROW].sum() == pytest.approx(EGO_EXTENT_M[0] / 0.5, abs=0.35)
-    assert ego[:, EGO_COL].sum() == pytest.approx(EGO_EXTENT_M[1] / 0.5, abs=0.35)
-    assert ego.sum() == pytest.approx(np.prod(EGO_EXTENT_M) / 0.25, rel=0.06)
+    # The ego always points right: its length runs along the row, its width along the column, each
+    # longer than the box by l5kit's anti-aliased edge.
+    for along, size_m in ((ego[EGO_ROW], EGO_EXTENT_M[0]), (ego[:, EGO_COL], EGO_EXTENT_M[1])):
+        assert AA_GROWTH_PX[0] < along.sum() - size_m / 0.5 < AA_GROWTH_PX[1]
+    assert np.all(ego[EGO_ROW, EGO_COL - 3: EGO_COL + 4] == 1.0), "the inside is solid"
 
 
 @pytest.mark.parametrize("ego_yaw", [0.0, 1.2, np.pi])
@@ -74,10 +77,12 @@ def test_agent_yaw_turns_its_box():
     assert rows.max() - rows.min() > 2 * (cols.max() - cols.min()), "a perpendicular agent is tall, not wide"
 
 
-def test_overlapping_agents_are_both_filled():
+def test_overlapping_agents_leave_their_intersection_empty_as_l5kit_does():
     image = rasterize(make_frame(agents_ego_xy=[(20.0, 0.0), (21.0, 0.5)], agents_rel_yaw=[0.0, 0.3],
                                  agents_extent=[(4.0, 2.0), (4.0, 2.0)]), EMPTY_MAP)
-    assert image[EGO_ROW - 1, EGO_COL + 41, 0] == 1.0, "the overlap of two boxes is inside both"
+    # l5kit fills all boxes with one even-odd cv2.fillPoly: inside both is outside the union.
+    assert image[EGO_ROW, EGO_COL + 40, 0] == 0.0
+    assert image[EGO_ROW - 2, EGO_COL + 36, 0] == 1.0 and image[EGO_ROW, EGO_COL + 45, 0] == 1.0, "the rest is filled"
 
 
 def test_agents_outside_the_raster_are_not_drawn():
@@ -130,3 +135,38 @@ def test_prepared_map_is_cached_per_map_object():
     first, second = straight_lane_map(), straight_lane_map()
     assert prepared_map(first) is prepared_map(first)
     assert prepared_map(second) is not prepared_map(first)
+
+
+def controlled_lane_map() -> RoadMap:
+    """straight_lane_map's lane (2 m to each side: the left line lies on row 108's centres), governed by
+    traffic-light faces "f1" (red) and "f2" (green)."""
+    lane = straight_lane_map(half_width_m=2.0)
+    return RoadMap(lane_ids=lane.lane_ids, centerlines=lane.centerlines, left_boundaries=lane.left_boundaries,
+                   right_boundaries=lane.right_boundaries, crosswalks=lane.crosswalks,
+                   lane_traffic_controls=(("f1", "f2"),), face_colors=(("f1", "red"), ("f2", "green")))
+
+
+def test_l5kit_style_has_a_white_background_and_its_road_colour():
+    rgb = np.round(rasterize(make_frame(), straight_lane_map(), L5KIT_CONFIG)[..., 2:] * 255).astype(int)
+    assert tuple(rgb[EGO_ROW, EGO_COL]) == MAP_STYLES["l5kit"].road_rgb
+    assert tuple(rgb[EGO_ROW - 30, EGO_COL]) == (255, 255, 255), "off the road is white"
+    assert tuple(rasterize(make_frame(), EMPTY_MAP, L5KIT_CONFIG)[0, 0, 2:]) == (1.0, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("active, colour", [((), LANE_LINE_RGB), (("f1",), FACE_RGB["red"]),
+                                            (("f2", "unrelated"), FACE_RGB["green"])])
+def test_lane_lines_take_the_colour_of_the_active_face(active, colour):
+    rgb = np.round(rasterize(make_frame(), controlled_lane_map(), L5KIT_CONFIG, active_faces=active)[..., 2:] * 255)
+    pixel = rgb[108, EGO_COL + 40]  # on the left boundary, 20 m ahead; anti-aliasing keeps it below full strength
+    candidates = [LANE_LINE_RGB, *FACE_RGB.values()]
+    assert min(candidates, key=lambda c: np.linalg.norm(pixel - np.array(c))) == colour
+
+
+def test_l5kit_style_resamples_each_boundary_to_20_points():
+    bent = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    points = resample_polyline(bent, 20)
+    assert len(points) == 20 and np.allclose(points[[0, -1]], bent[[0, -1]])
+    assert np.allclose(np.linalg.norm(np.diff(points, axis=0), axis=1)[[0, 5]], 20.0 / 19), "even spacing"
+    road_map = RoadMap(lane_ids=("a",), left_boundaries=(bent,), right_boundaries=(bent + [1.0, -1.0],))
+    assert len(prepared_map(road_map, "l5kit").lane_lines[0]) == 20
+    assert len(prepared_map(road_map, "dark").lane_lines[0]) == 3, "the dark style draws the map's own vertices"

@@ -22,6 +22,9 @@ def road_map_to_json(road_map: RoadMap) -> dict[str, Any]:
         "successors": [list(s) for s in road_map.successors],
         "speed_limits_mps": [float(v) for v in road_map.speed_limits_mps],
         "route": list(road_map.route),
+        "adjacent_lanes": [list(pair) for pair in road_map.adjacent_lanes],
+        "lane_traffic_controls": [list(ids) for ids in road_map.lane_traffic_controls],
+        "face_colors": [list(pair) for pair in road_map.face_colors],
     }
     for name in _POLYLINE_FIELDS:
         data[name] = [np.asarray(line, dtype=np.float64).reshape(-1, 2).tolist() for line in getattr(road_map, name)]
@@ -38,5 +41,9 @@ def road_map_from_json(data: dict[str, Any]) -> RoadMap:
         successors=tuple(tuple(s) for s in data["successors"]),
         speed_limits_mps=tuple(float(v) for v in data["speed_limits_mps"]),
         route=tuple(data["route"]),
+        # Absent from files written before traffic lights were mapped: those maps have none.
+        adjacent_lanes=tuple(tuple(pair) for pair in data.get("adjacent_lanes", ())),
+        lane_traffic_controls=tuple(tuple(ids) for ids in data.get("lane_traffic_controls", ())),
+        face_colors=tuple(tuple(pair) for pair in data.get("face_colors", ())),
         **polylines,
     )
