@@ -1,4 +1,5 @@
-"""``bcssn-sim raster``: rasterize frames of an l5kit zarr and save them with their targets as .npz."""
+"""``bcssn-sim raster``: rasterize frames of an l5kit zarr (or dataset directory) and save them with their
+targets as .npz."""
 
 import argparse
 from pathlib import Path
@@ -15,7 +16,10 @@ def _frame_list(text: str) -> list[int]:
 
 
 def configure_raster(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--zarr", type=Path, required=True, help="l5kit zarr v2 dataset (real or recorded)")
+    parser.add_argument("--zarr", type=Path, required=True,
+                        help="l5kit zarr v2 dataset, or a dataset directory with its semantic map (real or recorded)")
+    parser.add_argument("--map-style", choices=("dark", "l5kit"), default="dark",
+                        help="map palette: dark (default, what the shipped checkpoints saw) or l5kit (py_semantic)")
     parser.add_argument("--frames", type=_frame_list, default=[0],
                         help="comma-separated global frame indices, e.g. 0,5,10 (default: 0)")
     parser.add_argument("--out", type=Path, required=True,
@@ -29,13 +33,16 @@ def run_raster(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from model.data.l5kit_zarr import L5kitZarr
+    from model.data.dataset_dir import open_dataset
+    from model.data.l5kit_zarr import DatasetError
     from model.data.samples import EgoSamples
+    from model.raster import RasterConfig
 
-    if not (args.zarr / "frames").is_dir():
-        print(f"bcssn-sim raster: {args.zarr} is not an l5kit zarr (no frames array)", file=sys.stderr)
+    try:
+        samples = EgoSamples(open_dataset(args.zarr), RasterConfig(map_style=args.map_style))
+    except DatasetError as error:  # SemanticMapError is one too
+        print(f"bcssn-sim raster: {error}", file=sys.stderr)
         return 2
-    samples = EgoSamples(L5kitZarr(args.zarr))
     outside = [i for i in args.frames if not 0 <= i < len(samples)]
     if outside:
         print(f"bcssn-sim raster: frames {outside} are outside 0..{len(samples) - 1} of {args.zarr}", file=sys.stderr)

@@ -20,8 +20,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=10, metavar="N")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="episode i uses seed S + i")
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the aggregate metrics here")
-    parser.add_argument("--record", type=Path, default=None, metavar="PATH.zarr",
-                        help="record the episodes as l5kit zarr, perturbing the ego (serve the expert for this)")
+    parser.add_argument("--record", type=Path, default=None, metavar="DIR|PATH.zarr",
+                        help="record the episodes, perturbing the ego (serve the expert for this): DIR becomes an "
+                             "l5kit dataset directory (zarr, semantic_map/semantic_map.pb, meta.json) that l5kit "
+                             "opens as it is; a path ending in .zarr is the zarr alone")
     parser.add_argument("--planner-name", default=None,
                         help="planner label in the JSON (default: the planner the server reports)")
     parser.add_argument("--ego-model", choices=("kinematic", "dynamic"), default="kinematic",
@@ -70,12 +72,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _writer(path: Path | None) -> contextlib.AbstractContextManager:
-    """The zarr episode writer for ``--record`` (refuses an existing path), or nothing."""
+    """The episode writer for ``--record`` (refuses an existing path), or nothing."""
     if path is None:
         return contextlib.nullcontext()
-    from model.data.writer import ZarrEpisodeWriter
+    if path.suffix == ".zarr":
+        from model.data.writer import ZarrEpisodeWriter
 
-    return ZarrEpisodeWriter(path)
+        return ZarrEpisodeWriter(path)
+    from model.data.dataset_dir import DatasetWriter
+
+    return DatasetWriter(path)
 
 
 def configure_lane_keeping(parser: argparse.ArgumentParser) -> None:

@@ -1,4 +1,5 @@
-"""``EgoPlanningDataset``: the torch Dataset over one or more l5kit zarr files (real or recorded)."""
+"""``EgoPlanningDataset``: the torch Dataset over one or more l5kit zarr files or dataset directories (real
+or recorded; a directory brings its semantic map, see ``dataset_dir``)."""
 
 from collections.abc import Sequence
 from pathlib import Path
@@ -7,7 +8,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from model.data.l5kit_zarr import L5kitZarr
+from model.data.dataset_dir import open_dataset
 from model.data.samples import FUTURE_NUM_FRAMES, EgoSamples
 from model.raster import DEFAULT_CONFIG, RasterConfig
 
@@ -23,7 +24,7 @@ class EgoPlanningDataset(Dataset):
     def __init__(self, paths: str | Path | Sequence[str | Path], config: RasterConfig = DEFAULT_CONFIG,
                  future_num_frames: int = FUTURE_NUM_FRAMES) -> None:
         path_list = [paths] if isinstance(paths, (str, Path)) else list(paths)
-        self.sources = [EgoSamples(L5kitZarr(p), config, future_num_frames) for p in path_list]
+        self.sources = [EgoSamples(open_dataset(p), config, future_num_frames) for p in path_list]
         self._offsets = np.cumsum([0] + [len(s) for s in self.sources])
 
     def __len__(self) -> int:

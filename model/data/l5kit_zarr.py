@@ -12,6 +12,10 @@ Our extensions, which l5kit ignores (see ``writer`` for how they are written):
   ignored, so a recording cut off mid-scene still reads as its complete scenes.
 - root attribute ``bcssn_scene_ego_extents_m``: [length, width] of the ego of every committed scene.
   Without it (real l5kit data) the ego has l5kit's extent.
+
+A scene without a map of ours (or every scene, with ``own_maps=False``) gets ``semantic_map``: the
+dataset's l5kit semantic map when it is opened as a dataset directory (``dataset_dir.open_dataset``),
+else the empty map.
 """
 
 from functools import cached_property
@@ -20,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from model.data.l5kit_format import (DEFAULT_LABEL_THRESHOLD, EGO_EXTENT_M, agent_classes, label_filter_mask,
-                                     yaw_from_rotation)
+from model.data.l5kit_format import (ARRAY_DTYPES, DEFAULT_LABEL_THRESHOLD, EGO_EXTENT_M, agent_classes,
+                                     label_filter_mask, yaw_from_rotation)
 from model.data.road_map_json import road_map_from_json
 from model.scene import EMPTY_MAP, RoadMap, SceneFrame
 
@@ -30,6 +34,11 @@ SCENE_MAPS_ATTR = "bcssn_scene_maps"
 SCENE_EGO_EXTENTS_ATTR = "bcssn_scene_ego_extents_m"
 ROAD_MAP_ATTR = "road_map"
 NS_PER_S = 1_000_000_000
+ACTIVE_FACE_STATUS = 0  # index of "active" in a face's (active, inactive, unknown) status
+
+
+class DatasetError(ValueError):
+    """A path that is not a readable l5kit dataset (not a zarr group, arrays missing, no scenes)."""
 
 
 def finite_difference_velocity(xy_m: np.ndarray, timestamps_ns: np.ndarray, frame_scene: np.ndarray) -> np.ndarray:
@@ -53,14 +62,25 @@ def finite_difference_velocity(xy_m: np.ndarray, timestamps_ns: np.ndarray, fram
 class L5kitZarr:
     """An l5kit zarr v2 dataset held in memory. Frame indices are global (rows of ``frames``)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, semantic_map: RoadMap = EMPTY_MAP, own_maps: bool = True) -> None:
         self.path = Path(path)
-        group = zarr.open_group(str(self.path), mode="r")
+        try:
+            group = zarr.open_group(str(self.path), mode="r")
+        except Exception as error:  # zarr raises several types for "no group here"
+            raise DatasetError(f"{self.path}: not a zarr group ({error})") from error
+        missing = [name for name in ARRAY_DTYPES if name not in group]
+        if missing:
+            raise DatasetError(f"{self.path}: not an l5kit zarr, no {', '.join(repr(m) for m in missing)} array")
         self._group = group
+        self._semantic_map = semantic_map
         scenes = group["scenes"][:]
         committed = group.attrs.get(SCENE_MAPS_ATTR)
         self._scene_map_ids: list[str | None] = [None] * len(scenes) if committed is None else list(committed)
+        if not own_maps:
+            self._scene_map_ids = [None] * len(self._scene_map_ids)
         self.scenes: np.ndarray = scenes[:len(self._scene_map_ids)]
+        if len(self.scenes) == 0:
+            raise DatasetError(f"{self.path}: the zarr holds no (committed) scenes")
         extents = group.attrs.get(SCENE_EGO_EXTENTS_ATTR)
         # (S, 2) ego length and width of every scene, metres
         self.scene_ego_extent_m: np.ndarray = (np.tile(EGO_EXTENT_M[:2], (len(self.scenes), 1)) if extents is None
@@ -118,6 +138,11 @@ class L5kitZarr:
         start, end = self.frames[frame_index]["traffic_light_faces_index_interval"]
         return self.traffic_light_faces[start:end]
 
+    def active_faces(self, frame_index: int) -> frozenset[str]:
+        """Ids of the traffic-light faces that are on in the frame (l5kit: "active" status above 0)."""
+        faces = self.frame_traffic_light_faces(frame_index)
+        return frozenset(faces["face_id"][faces["traffic_light_face_status"][:, ACTIVE_FACE_STATUS] > 0].tolist())
+
     def scene_frame(self, frame_index: int, label_threshold: float | None = DEFAULT_LABEL_THRESHOLD) -> SceneFrame:
         """The frame as the planners see it: the ego with its scene's extent, the agents that pass the filter."""
         agents = self.frame_agents(frame_index, label_threshold)
@@ -136,10 +161,10 @@ class L5kitZarr:
         )
 
     def road_map(self, scene_index: int) -> RoadMap:
-        """The scene's map (the same object on every call, so the rasterizer's cache hits), else EMPTY_MAP."""
+        """The scene's map (the same object on every call, so the rasterizer's cache hits), else the semantic map."""
         map_id = self._scene_map_ids[scene_index]
         if map_id is None:
-            return EMPTY_MAP
+            return self._semantic_map
         if map_id not in self._road_maps:
             self._road_maps[map_id] = road_map_from_json(self._group[MAPS_GROUP][map_id].attrs[ROAD_MAP_ATTR])
         return self._road_maps[map_id]

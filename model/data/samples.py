@@ -60,7 +60,8 @@ class EgoSamples:
         ``target_availabilities`` (T,), all float32."""
         scene = int(self.dataset.frame_scene[frame_index])
         return {
-            "image": rasterize(self.dataset.scene_frame(frame_index), self.dataset.road_map(scene), self.config),
+            "image": rasterize(self.dataset.scene_frame(frame_index), self.dataset.road_map(scene), self.config,
+                               active_faces=self.dataset.active_faces(frame_index)),
             "target_positions": self.targets.positions_m[frame_index],
             "target_yaws": self.targets.yaws_rad[frame_index],
             "target_availabilities": self.targets.availabilities[frame_index],

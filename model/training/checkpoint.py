@@ -5,8 +5,6 @@ a crash at any point leaves the previous good file in place.
 
 import io
 import json
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +15,7 @@ from safetensors.torch import load as load_safetensors
 from safetensors.torch import save as save_safetensors
 from torch import nn
 
+from model.data.files import atomic_write  # noqa: F401 (trainer and tests import it from here)
 from model.networks import create_network
 from model.planners.base import TRAJECTORY_DT_S, TRAJECTORY_STEPS
 from model.raster import CHANNEL_NAMES, DEFAULT_CONFIG
@@ -40,26 +39,6 @@ OUTPUT_SPEC: dict[str, Any] = {
     "frame": "ego at t=0 (x forward, y left, yaw counter-clockwise)",
     "times_s": [round(TRAJECTORY_DT_S * (i + 1), 3) for i in range(TRAJECTORY_STEPS)],
 }
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so readers see either the old file or the complete new one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)  # make the rename itself durable
-    finally:
-        os.close(dir_fd)
 
 
 def config_path(weights_path: Path) -> Path:
