@@ -4,10 +4,15 @@ The scene is a city-block grid (straight multi-lane roads cut into 60 m lane seg
 at the junctions, about 110 lanes of which a few dozen are in view) with 30 agents around an ego
 that drives along one road, so the culling, the map drawing and the boxes all do real work.
 
-    python bench/bench_raster.py [--frames 2000] [--json PATH]
+    python bench/bench_raster.py [--frames 2000] [--json PATH] [--baseline OLD_RASTER.py]
+
+Both map styles are timed. ``--baseline`` also times another version of ``model/raster.py`` (e.g.
+``git show REV:model/raster.py > /tmp/old_raster.py``) on the same frames in the same run, so the
+ratio holds even on a loaded machine.
 """
 
 import argparse
+import importlib.util
 import json
 import time
 from collections.abc import Callable
@@ -15,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.raster import DEFAULT_CONFIG, prepared_map, raster_from_world, rasterize, render_boxes, render_map
+from model.raster import DEFAULT_CONFIG, MAP_STYLES, RasterConfig, prepared_map, raster_from_world, rasterize, render_boxes, render_map
 from model.scene import RoadMap, SceneFrame
 
 LANE_WIDTH_M = 3.5
@@ -78,33 +83,57 @@ def scene_frames(count: int, agents: int, seed: int) -> list[SceneFrame]:
 
 
 def time_per_call_ms(fn: Callable[[SceneFrame], object], frames: list[SceneFrame], repeats: int) -> float:
-    """Best of ``repeats`` passes over ``frames``, in milliseconds per frame (best: least OS noise)."""
+    """Best of ``repeats`` passes over ``frames``, in CPU milliseconds per frame of this process (CPU time, so
+    that other processes' load on a shared machine is not counted; best: least noise)."""
     best = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         for frame in frames:
             fn(frame)
-        best = min(best, (time.perf_counter() - start) / len(frames))
+        best = min(best, (time.process_time() - start) / len(frames))
     return best * 1e3
 
 
-def run(frames_count: int, agents: int, repeats: int, seed: int) -> dict:
-    road_map = grid_map()
-    frames = scene_frames(frames_count, agents, seed)
-    prepared_map(road_map)  # the per-map preparation happens once per episode, not per frame
+def style_timings(road_map: RoadMap, frames: list[SceneFrame], repeats: int, config: RasterConfig) -> dict:
+    """ms per raster for all five channels, the two box channels and the three map channels."""
+    prepared_map(road_map, config.map_style)  # the per-map preparation happens once per episode, not per frame
 
     def matrix(frame: SceneFrame) -> np.ndarray:
         return raster_from_world(frame.ego_xy_m, frame.ego_yaw_rad)
 
-    timings = {
-        "all_channels": time_per_call_ms(lambda f: rasterize(f, road_map), frames, repeats),
+    return {
+        "all_channels": time_per_call_ms(lambda f: rasterize(f, road_map, config), frames, repeats),
         "boxes_agents_ego": time_per_call_ms(lambda f: render_boxes(f, matrix(f)), frames, repeats),
-        "map_rgb": time_per_call_ms(lambda f: render_map(road_map, matrix(f)), frames, repeats),
+        "map_rgb": time_per_call_ms(lambda f: render_map(road_map, matrix(f), config), frames, repeats),
     }
+
+
+def load_baseline(path: Path):
+    """Another version of model/raster.py as a module of its own."""
+    spec = importlib.util.spec_from_file_location("baseline_raster", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def run(frames_count: int, agents: int, repeats: int, seed: int, baseline: Path | None = None) -> dict:
+    road_map = grid_map()
+    frames = scene_frames(frames_count, agents, seed)
+    by_style = {style: style_timings(road_map, frames, repeats, RasterConfig(map_style=style)) for style in MAP_STYLES}
+    timings = by_style[DEFAULT_CONFIG.map_style]
+    comparison = {}
+    if baseline is not None:
+        old = load_baseline(baseline)
+        old_ms = time_per_call_ms(lambda f: old.rasterize(f, road_map), frames, repeats)
+        new_ms = time_per_call_ms(lambda f: rasterize(f, road_map), frames, repeats)  # again, next to it
+        comparison = {"baseline": str(baseline), "baseline_all_channels_ms": old_ms, "all_channels_ms": new_ms,
+                      "ratio_new_over_baseline": new_ms / old_ms}
     mean_map_pixels = float(np.mean([np.count_nonzero(rasterize(f, road_map)[..., 2:].any(-1)) for f in frames[:50]]))
     return {
         "rasters_per_s": 1e3 / timings["all_channels"],
         "ms_per_raster": timings,
+        "ms_per_raster_by_map_style": by_style,
+        **({"against_baseline": comparison} if comparison else {}),
         "frames": frames_count, "agents_per_frame": agents, "lanes_in_map": len(road_map.lane_ids),
         "crosswalks_in_map": len(road_map.crosswalks), "mean_map_pixels_drawn": mean_map_pixels,
         "raster": {"size_px": DEFAULT_CONFIG.size_px, "pixel_size_m": DEFAULT_CONFIG.pixel_size_m, "channels": 5},
@@ -118,11 +147,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help="write the figures here as JSON")
+    parser.add_argument("--baseline", type=Path, help="another model/raster.py to time in the same run")
     args = parser.parse_args(argv)
-    result = run(args.frames, args.agents, args.repeats, args.seed)
-    print(f"rasterize (5 channels): {result['rasters_per_s']:.0f} rasters/s")
-    for name, ms in result["ms_per_raster"].items():
-        print(f"  {name:18s} {ms:.3f} ms")
+    result = run(args.frames, args.agents, args.repeats, args.seed, args.baseline)
+    print(f"rasterize (5 channels, default map style): {result['rasters_per_s']:.0f} rasters/s")
+    for style, timings in result["ms_per_raster_by_map_style"].items():
+        print(f"map style {style}:")
+        for name, ms in timings.items():
+            print(f"  {name:18s} {ms:.3f} ms")
+    if "against_baseline" in result:
+        c = result["against_baseline"]
+        print(f"baseline {c['baseline']}: {c['baseline_all_channels_ms']:.3f} ms, this one {c['all_channels_ms']:.3f} ms "
+              f"({c['ratio_new_over_baseline']:.2f}x)")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
     return 0

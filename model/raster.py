@@ -311,9 +311,10 @@ def rasterize(frame: SceneFrame, road_map: RoadMap, config: RasterConfig = DEFAU
     ``active_faces``: ids of the frame's active traffic-light faces (lanes they control change colour)."""
     matrix = raster_from_world(np.asarray(frame.ego_xy_m, dtype=np.float64)[:2], frame.ego_yaw_rad, config)
     size = config.size_px
-    # Writing the uint8 layers into one preallocated float image is the cheapest conversion (~0.25 ms).
+    # Writing the uint8 layers into one preallocated float image is the cheapest conversion (~0.25 ms);
+    # dividing (not multiplying by 1/255) gives l5kit's float values to the last bit.
     image = np.empty((size, size, NUM_CHANNELS), dtype=np.float32)
     image[..., :2] = render_boxes(frame, matrix, config)
     image[..., 2:] = render_map(road_map, matrix, config, active_faces)
-    image *= np.float32(1.0 / 255.0)
+    image /= np.float32(255.0)
     return image
