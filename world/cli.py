@@ -32,11 +32,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="camera: also send a front camera's pixel detections, and ask the server to plan on them")
     parser.add_argument("--pixel-noise", type=float, default=1.0, metavar="PX",
                         help="std of the camera detections' pixel noise (default 1.0)")
+    parser.add_argument("--replay", type=Path, default=None, metavar="DATA",
+                        help="replay logged l5kit scenes (a zarr or dataset directory) instead of the scenario suite: "
+                             "logged agents, the ego moved by the plan; l5kit's closed-loop metrics")
+    parser.add_argument("--scenes", default=":", metavar="A:B", help="with --replay: the scenes to replay (default all)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.replay is not None:
+        from world.replay import run_replay
+
+        return run_replay(args)
     from bridge.client import WorldClient
     from unity_protocol.messages import VehicleParams, WorldHello
     from world.camera import CameraConfig
