@@ -5,8 +5,9 @@ import pytest
 
 from model.data.l5kit_format import EGO_EXTENT_M, label_filter_mask
 from model.data.l5kit_zarr import L5kitZarr
-from model.raster import rasterize
-from model.scene import world_to_ego
+from model.data.samples import EgoSamples
+from model.raster import FACE_RGB, L5KIT_CONFIG, LANE_LINE_RGB, rasterize
+from model.scene import RoadMap, world_to_ego
 
 FRAMES = (0, 100, 200)
 EGO_ROW, EGO_COL = 112, 56
@@ -80,3 +81,22 @@ def test_only_agents_passing_the_label_filter_are_drawn(sample, i):
     assert np.all(agents[pixels[dropped, 0], pixels[dropped, 1]] == 0.0)
     # > 0.5, not 1: where two logged boxes overlap, l5kit's single even-odd fill thins the shared pixels
     assert np.all(agents[pixels[kept_cars, 0], pixels[kept_cars, 1]] > 0.5)
+
+
+def test_a_lane_takes_its_logged_light_s_colour_while_the_face_is_on(sample):
+    """A made-up lane along the logged ego path, governed by face '+Y8k' of the sample (on in frames
+    0..96 of the log, then off): its lines are red while the log has the face on, l5kit's lane colour after."""
+    path = sample.ego_xy_m[::10]
+    tangent = np.gradient(path, axis=0)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=-1) / np.linalg.norm(tangent, axis=-1, keepdims=True)
+    lane = RoadMap(lane_ids=("logged",), left_boundaries=(path + 1.75 * normal,), right_boundaries=(path - 1.75 * normal,),
+                   lane_traffic_controls=(("+Y8k",),), face_colors=(("+Y8k", "red"),))
+    samples = EgoSamples(L5kitZarr(sample.path, semantic_map=lane), L5KIT_CONFIG)
+    assert "+Y8k" in sample.active_faces(50) and "+Y8k" not in sample.active_faces(150)
+    red, plain = (np.round(samples[i]["image"][..., 2:] * 255).astype(int) for i in (50, 150))
+
+    def line_pixels(rgb: np.ndarray, colour: tuple[int, int, int]) -> int:
+        return int((np.abs(rgb - np.array(colour)).sum(axis=-1) < 60).sum())
+
+    assert line_pixels(red, FACE_RGB["red"]) > 50 and line_pixels(red, LANE_LINE_RGB) == 0
+    assert line_pixels(plain, LANE_LINE_RGB) > 50 and line_pixels(plain, FACE_RGB["red"]) == 0
