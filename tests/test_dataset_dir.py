@@ -119,5 +119,5 @@ def test_a_semantic_map_of_another_place_is_refused(tmp_path, recorded):
     elsewhere = tmp_path / "elsewhere"
     shutil.copytree(directory, elsewhere)
     (elsewhere / META_FILE).write_text(json.dumps({"world_to_ecef": world_to_ecef_at(-33.9, 151.2).tolist()}))
-    with pytest.raises(SemanticMapError, match="ground plane"):
+    with pytest.raises(SemanticMapError, match="does not match this dataset"):
         open_dataset(elsewhere)

@@ -96,12 +96,11 @@ def test_unknown_elements_are_skipped_and_kept():
     assert parsed.elements[-1].SerializeToString() == segment_element, "written back as it was read"
 
 
-def test_a_map_for_another_world_frame_is_refused(tmp_path):
+def test_another_world_frame_puts_the_map_elsewhere(tmp_path):
     path = tmp_path / "semantic_map.pb"
     path.write_bytes(fragment_from_road_map(traffic_map(), WORLD_TO_ECEF).SerializeToString())
-    elsewhere = world_to_ecef_at(48.1, 11.6)  # Munich's world frame for a Palo Alto map
-    with pytest.raises(SemanticMapError, match="ground plane"):
-        read_semantic_map(path, elsewhere)
+    elsewhere = read_semantic_map(path, world_to_ecef_at(48.1, 11.6))  # Munich's world frame for a Palo Alto map
+    assert np.linalg.norm(elsewhere.left_boundaries[0][0]) > 1e6, "thousands of km away (open_dataset refuses it)"
 
 
 def test_garbage_is_refused_with_a_clear_error(tmp_path):
@@ -109,3 +108,10 @@ def test_garbage_is_refused_with_a_clear_error(tmp_path):
     path.write_bytes(b"\xff\xff\xff not a protobuf")
     with pytest.raises(SemanticMapError, match="not an l5kit semantic map"):
         read_semantic_map(path, WORLD_TO_ECEF)
+
+
+def test_a_lane_without_boundary_vertices_is_refused():
+    fragment = MapFragment()
+    fragment.elements.add().element.lane.lanes_ahead.add(id=b"x")
+    with pytest.raises(SemanticMapError, match="without vertices"):
+        road_map_from_fragment(fragment, WORLD_TO_ECEF)

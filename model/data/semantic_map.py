@@ -5,8 +5,11 @@ Reading: each lane boundary and crosswalk outline is a list of centimetre deltas
 east-north-up frame of its element's ``geo_frame`` (origin at latitude, longitude, altitude 0 on the
 WGS84 ellipsoid); cumulated, it goes ENU -> ECEF -> world with the inverse of ``world_to_ecef``.
 Writing is the reverse: each element's frame is put at its first vertex (rounded to 1e-7 degrees),
-vertices are rounded to whole centimetres in it (so a written map reads back within 0.5 cm per axis),
-and deltas are taken between the rounded vertices so that no rounding error accumulates.
+vertices (at world z = 0: a RoadMap is flat; l5kit's rasters ignore z) are rounded to whole centimetres
+in it (so a written map reads back within 0.5 cm per axis), and deltas are taken between the rounded
+vertices so that no rounding error accumulates. Whether a map belongs to a dataset can only be told
+next to the dataset's poses: ``dataset_dir.open_dataset`` checks it (Lyft's world z is not the
+ground: the sample's ego drives at z = 271 m).
 
 What maps to what: a lane element -> one RoadMap lane (left / right boundary, ``lanes_ahead`` ->
 successors, lane-change neighbours -> ``adjacent_lanes``, ``traffic_controls`` ->
@@ -22,6 +25,7 @@ import numpy as np
 
 from model.data.l5kit_zarr import DatasetError
 from model.data.semantic_map_proto import FACE_FIELDS, GEOMETRY_POLYGON, GeoFrame, MapFragment
+from model.raster import resample_polyline
 from model.scene import RoadMap
 
 # WGS84 ellipsoid
@@ -31,8 +35,6 @@ _E2 = _F * (2.0 - _F)
 _ENCODING = "utf-8"
 _VERTEX_FIELDS = ("vertex_deltas_x_cm", "vertex_deltas_y_cm", "vertex_deltas_z_cm")
 _POINT_FIELDS = ("points_x_deltas_cm", "points_y_deltas_cm", "points_z_deltas_cm")
-# A map whose points lie this far above or below the world's ground plane was made for another world frame.
-MAX_GROUND_OFFSET_M = 200.0
 
 
 class SemanticMapError(DatasetError):
@@ -127,16 +129,7 @@ def _face_color(element) -> str | None:
     return None
 
 
-def _check_on_ground(points: np.ndarray, what: str) -> None:
-    offset = float(np.abs(points[:, 2]).max())
-    if offset > MAX_GROUND_OFFSET_M:
-        raise SemanticMapError(f"{what} lies {offset:.0f} m off this world's ground plane: the semantic map "
-                               "does not belong to this dataset's world_to_ecef (meta.json)")
-
-
 def _centerline(left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    from model.raster import resample_polyline  # torch-free, cv2 only
-
     count = max(len(left), len(right))
     return (resample_polyline(left, count) + resample_polyline(right, count)) / 2.0
 
@@ -153,10 +146,8 @@ def road_map_from_fragment(fragment, world_to_ecef: np.ndarray) -> RoadMap:
             lane = element.element.lane
             sides = [deltas_to_world([getattr(b, name) for name in _VERTEX_FIELDS], lane.geo_frame, ecef_to_world)
                      for b in (lane.left_boundary, lane.right_boundary)]
-            if min(len(side) for side in sides) < 2:
-                raise SemanticMapError(f"lane {element_id!r} has a boundary with fewer than 2 vertices")
-            for side in sides:
-                _check_on_ground(side, f"lane {element_id!r}")
+            if min(len(side) for side in sides) == 0:  # l5kit cannot draw (or bound) one either
+                raise SemanticMapError(f"lane {element_id!r} has a boundary without vertices")
             lanes["ids"].append(element_id)
             lanes["left"].append(sides[0][:, :2])
             lanes["right"].append(sides[1][:, :2])
@@ -168,7 +159,6 @@ def road_map_from_fragment(fragment, world_to_ecef: np.ndarray) -> RoadMap:
             if control.HasField("pedestrian_crosswalk") and len(control.points_x_deltas_cm):
                 outline = deltas_to_world([getattr(control, name) for name in _POINT_FIELDS], control.geo_frame,
                                           ecef_to_world)
-                _check_on_ground(outline, f"crosswalk {element_id!r}")
                 crosswalks.append(outline[:, :2])
             colour = _face_color(control)
             if colour is not None:
