@@ -7,6 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
+from bcssn_sim.cli import main
 from model.data.dataset_dir import (META_FILE, MOCK_WORLD_TO_ECEF, SEMANTIC_MAP_FILE, ZARR_NAME, DatasetWriter,
                                     open_dataset, read_world_to_ecef)
 from model.data.l5kit_zarr import DatasetError
@@ -14,8 +15,12 @@ from model.data.samples import EgoSamples
 from model.data.semantic_map import SemanticMapError, world_to_ecef_at
 from model.data.writer import ZarrEpisodeWriter
 from model.planners.expert import ExpertPlanner
+from model.planners.registry import make_planner
 from model.raster import L5KIT_CONFIG, rasterize
 from model.scene import RoadMap
+from server.closed_loop import free_endpoint
+from server.server import Server
+from server.settings import ServerSettings
 from world.loop import run_local_episode
 from world.recording import EpisodeRecorder
 from world.sim import MockWorld
@@ -121,3 +126,14 @@ def test_a_semantic_map_of_another_place_is_refused(tmp_path, recorded):
     (elsewhere / META_FILE).write_text(json.dumps({"world_to_ecef": world_to_ecef_at(-33.9, 151.2).tolist()}))
     with pytest.raises(SemanticMapError, match="does not match this dataset"):
         open_dataset(elsewhere)
+
+
+@pytest.mark.timeout(120)
+def test_world_record_dir_writes_a_dataset_directory(tmp_path):
+    endpoint = free_endpoint()
+    with Server(ServerSettings(listen=[endpoint], planner="expert"), make_planner("expert")):
+        assert main(["world", "--connect", endpoint, "--scenario", "plain", "--episodes", "1", "--no-progress",
+                     "--record", str(tmp_path / "rec")]) == 0
+    data = open_dataset(tmp_path / "rec", own_maps=False)
+    assert data.num_scenes > 1 and len(data.road_map(0).lane_ids) > 0
+    assert (tmp_path / "rec" / SEMANTIC_MAP_FILE).is_file() and (tmp_path / "rec" / META_FILE).is_file()

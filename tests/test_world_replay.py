@@ -1,9 +1,12 @@
 """Log replay of l5kit scenes (world/replay.py): l5kit's kinematic ego update, its closed-loop metrics,
 the world over Zenoh like any other, and the ego leaving the map."""
 
+import json
+
 import numpy as np
 import pytest
 
+from bcssn_sim.cli import main
 from bridge.client import WorldClient
 from bridge.convert import waypoints
 from model.data.dataset_dir import DatasetWriter, open_dataset
@@ -123,3 +126,20 @@ def test_poisson_interval_is_garwoods():
     assert poisson_interval(0) == pytest.approx((0.0, 3.6889), abs=1e-4)
     assert poisson_interval(1) == pytest.approx((0.0253, 5.5716), abs=1e-4)
     assert poisson_interval(10) == pytest.approx((4.7954, 18.3904), abs=1e-4)
+
+
+@pytest.mark.timeout(120)
+def test_world_replay_cli_writes_the_summary_and_refuses_bad_data(l5kit_sample_path, tmp_path, capsys):
+    endpoint = free_endpoint()
+    with Server(ServerSettings(listen=[endpoint], planner="constant-velocity"), make_planner("constant-velocity")):
+        assert main(["world", "--connect", endpoint, "--replay", str(l5kit_sample_path), "--no-progress",
+                     "--json", str(tmp_path / "replay.json")]) == 0
+    summary = json.loads((tmp_path / "replay.json").read_text())
+    assert summary["scenes"] == 1 and summary["steps"] == 247 and summary["planner"] == "constant-velocity"
+    assert set(summary["validators"]) == {"displacement_error_l2", "distance_ref_trajectory", "collision_front",
+                                          "collision_side", "collision_rear"}
+    assert "displacement error L2" in capsys.readouterr().out
+    assert main(["world", "--replay", str(tmp_path), "--no-progress"]) == 2
+    assert "exactly one zarr" in capsys.readouterr().err
+    assert main(["world", "--replay", str(l5kit_sample_path), "--scenes", "3:5"]) == 2
+    assert "scenes 0..0" in capsys.readouterr().err
