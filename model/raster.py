@@ -32,15 +32,17 @@ overlap the single even-odd fill leaves their intersection empty: both are l5kit
 that a network trained on l5kit's rasters sees the same picture here. The agents channel holds every
 agent of the frame (callers filter first, e.g. l5kit's label filter).
 
-Map: every lane's two boundaries are resampled to 20 points each (l5kit's ``INTER_ENSURE_LEN``), the
-lane area between them filled lane by lane, both boundaries drawn as lane lines coloured by the state
-of the active traffic-light face that controls the lane (red, yellow, green; l5kit's lane colour
-otherwise), crosswalks drawn as closed outlines. Two palettes (``RasterConfig.map_style``):
+Map: the lane area between each lane's two boundaries filled lane by lane, both boundaries drawn as
+lane lines coloured by the state of the active traffic-light face that controls the lane (red,
+yellow, green; l5kit's lane colour otherwise), crosswalks drawn as closed outlines. Two styles
+(``RasterConfig.map_style``):
 
-- ``"l5kit"``: l5kit's ``py_semantic`` exactly: white background, anti-aliased near-black road.
-- ``"dark"`` (the default, what the shipped checkpoints were trained on): black background, so an
-  absent map is three all-zero channels like an empty agents channel, and a mid-grey road filled
-  without anti-aliasing; lane lines and crosswalks in l5kit's colours.
+- ``"l5kit"``: l5kit's ``py_semantic`` exactly: white background, anti-aliased near-black road, each
+  boundary first resampled to 20 points (l5kit's ``INTER_ENSURE_LEN``).
+- ``"dark"`` (the default; the shipped checkpoints were trained on its map, with boxes that were then
+  about 1 px thinner): black background, so an absent map is three all-zero channels like an empty
+  agents channel, a mid-grey road filled without anti-aliasing, the map's own vertices; lane lines and
+  crosswalks in l5kit's colours.
 """
 
 import threading
