@@ -12,7 +12,9 @@ Metrics per scene, as l5kit's ``cle`` computes them (names are l5kit's metric na
 - ``distance_to_reference_trajectory``: per frame of the first 80 % of the scene, the distance from the
   simulated ego to the nearest logged ego position of the whole scene;
 - ``collision_front`` / ``_side`` / ``_rear``: per frame, the type of the first logged agent the ego's box
-  overlaps (l5kit's rule: the ego side with the longest overlap decides), else nothing.
+  overlaps (l5kit's rule: the ego side with the longest overlap decides), else nothing. As in l5kit, every
+  logged agent counts, not only those the label filter shows the planner; the ego's box is the scene's
+  ego extent (l5kit's car for Lyft data).
 A scene *fails* a validator as l5kit's ``RangeValidator`` does with the thresholds of its closed-loop
 examples: displacement error above 30 m, distance to the reference above 4 m, any collision frame.
 Rates per 1000 miles count failed scenes over the simulated miles, with an exact Poisson 95 % interval.
@@ -155,14 +157,16 @@ class ReplayWorld:
                 self.left_map_at_step = self.step
 
     def _observe_collisions(self) -> None:
-        scene = self.scene()
-        hits = detect_collisions(scene.ego_xy_m, scene.ego_yaw_rad, np.asarray(scene.ego_extent_m),
-                                 scene.agents_xy_m, scene.agents_yaw_rad, scene.agents_extent_m)
+        # Against every logged agent, as l5kit's collision metrics (the planner sees the filtered ones).
+        agents = self.dataset.frame_agents(self.frames[self.step], label_threshold=None)
+        extent = self.dataset.scene_ego_extent_m[self.scene_index]
+        hits = detect_collisions(self.ego_xy_m, self.ego_yaw_rad, extent, agents["centroid"].astype(np.float64),
+                                 agents["yaw"].astype(np.float64), agents["extent"][:, :2].astype(np.float64))
         self.new_collisions = []
         if hits:  # l5kit's per-frame metric: the first agent found decides the frame's type
             self.collision_frames[hits[0][1]] += 1
         for index, kind in hits:
-            track_id = int(scene.agents_track_id[index])
+            track_id = int(agents["track_id"][index])
             if track_id not in self.collided:
                 self.collided[track_id] = kind
                 self.new_collisions.append(CollisionEvent(track_id=track_id, type=kind, sim_time_s=self.sim_time_s))
