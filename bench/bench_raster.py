@@ -6,7 +6,7 @@ that drives along one road, so the culling, the map drawing and the boxes all do
 
     python bench/bench_raster.py [--frames 2000] [--json PATH] [--baseline OLD_RASTER.py]
 
-Both map styles are timed. ``--baseline`` also times another version of ``model/raster.py`` (e.g.
+Both raster styles are timed. ``--baseline`` also times another version of ``model/raster.py`` (e.g.
 ``git show REV:model/raster.py > /tmp/old_raster.py``) on the same frames in the same run, so the
 ratio holds even on a loaded machine.
 """
@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from model.raster import DEFAULT_CONFIG, MAP_STYLES, RasterConfig, prepared_map, raster_from_world, rasterize, render_boxes, render_map
+from model.raster import (DEFAULT_CONFIG, RASTER_STYLES, RasterConfig, prepared_map, raster_from_world, rasterize,
+                          render_boxes, render_map)
 from model.scene import RoadMap, SceneFrame
 
 LANE_WIDTH_M = 3.5
@@ -96,7 +97,7 @@ def time_per_call_ms(fn: Callable[[SceneFrame], object], frames: list[SceneFrame
 
 def style_timings(road_map: RoadMap, frames: list[SceneFrame], repeats: int, config: RasterConfig) -> dict:
     """ms per raster for all five channels, the two box channels and the three map channels."""
-    prepared_map(road_map, config.map_style)  # the per-map preparation happens once per episode, not per frame
+    prepared_map(road_map, config.style)  # the per-map preparation happens once per episode, not per frame
 
     def matrix(frame: SceneFrame) -> np.ndarray:
         return raster_from_world(frame.ego_xy_m, frame.ego_yaw_rad)
@@ -119,8 +120,8 @@ def load_baseline(path: Path):
 def run(frames_count: int, agents: int, repeats: int, seed: int, baseline: Path | None = None) -> dict:
     road_map = grid_map()
     frames = scene_frames(frames_count, agents, seed)
-    by_style = {style: style_timings(road_map, frames, repeats, RasterConfig(map_style=style)) for style in MAP_STYLES}
-    timings = by_style[DEFAULT_CONFIG.map_style]
+    by_style = {style: style_timings(road_map, frames, repeats, RasterConfig(style=style)) for style in RASTER_STYLES}
+    timings = by_style[DEFAULT_CONFIG.style]
     comparison = {}
     if baseline is not None:
         old = load_baseline(baseline)
@@ -132,7 +133,7 @@ def run(frames_count: int, agents: int, repeats: int, seed: int, baseline: Path 
     return {
         "rasters_per_s": 1e3 / timings["all_channels"],
         "ms_per_raster": timings,
-        "ms_per_raster_by_map_style": by_style,
+        "ms_per_raster_by_style": by_style,
         **({"against_baseline": comparison} if comparison else {}),
         "frames": frames_count, "agents_per_frame": agents, "lanes_in_map": len(road_map.lane_ids),
         "crosswalks_in_map": len(road_map.crosswalks), "mean_map_pixels_drawn": mean_map_pixels,
@@ -150,14 +151,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--baseline", type=Path, help="another model/raster.py to time in the same run")
     args = parser.parse_args(argv)
     result = run(args.frames, args.agents, args.repeats, args.seed, args.baseline)
-    print(f"rasterize (5 channels, default map style): {result['rasters_per_s']:.0f} rasters/s")
-    for style, timings in result["ms_per_raster_by_map_style"].items():
-        print(f"map style {style}:")
+    print(f"rasterize (5 channels, default style): {result['rasters_per_s']:.0f} rasters/s")
+    for style, timings in result["ms_per_raster_by_style"].items():
+        print(f"style {style}:")
         for name, ms in timings.items():
             print(f"  {name:18s} {ms:.3f} ms")
     if "against_baseline" in result:
         c = result["against_baseline"]
-        print(f"baseline {c['baseline']}: {c['baseline_all_channels_ms']:.3f} ms, this one {c['all_channels_ms']:.3f} ms "
+        print(f"baseline {c['baseline']}: {c['baseline_all_channels_ms']:.3f} ms, "
+              f"this one {c['all_channels_ms']:.3f} ms "
               f"({c['ratio_new_over_baseline']:.2f}x)")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n")

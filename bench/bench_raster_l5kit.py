@@ -7,7 +7,8 @@ its docstring); this script runs in the project's environment and never imports 
 
 DATA is the zarr the reference was made from (box_debug: two channels compared, agents and ego), or
 the dataset directory (py_semantic: five channels; our map is read from its semantic_map.pb with the
-world transform of its meta.json). Ours are drawn with ``map_style="l5kit"``. Per channel: IoU of the pixels above 0.5, the largest and the mean
+world transform of its meta.json). Ours are drawn with ``style="l5kit"``. Per channel: IoU of the
+pixels above 0.5, the largest and the mean
 absolute difference in 0..255 units, and the share of pixels that differ at all. A reference made with
 ``--ego-dataset`` (l5kit's EgoDataset) also has the ego's future targets: their largest differences from
 our samples' (``model.data.samples``) are reported too.

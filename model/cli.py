@@ -18,8 +18,9 @@ def _frame_list(text: str) -> list[int]:
 def configure_raster(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--zarr", type=Path, required=True,
                         help="l5kit zarr v2 dataset, or a dataset directory with its semantic map (real or recorded)")
-    parser.add_argument("--map-style", choices=("dark", "l5kit"), default="dark",
-                        help="map palette: dark (default, what the shipped checkpoints saw) or l5kit (py_semantic)")
+    parser.add_argument("--raster-style", choices=("bcssn", "l5kit"), default="bcssn",
+                        help="bcssn (default: what the shipped checkpoints were trained on) or l5kit (exactly l5kit's "
+                             "py_semantic rasters)")
     parser.add_argument("--frames", type=_frame_list, default=[0],
                         help="comma-separated global frame indices, e.g. 0,5,10 (default: 0)")
     parser.add_argument("--out", type=Path, required=True,
@@ -39,7 +40,7 @@ def run_raster(args: argparse.Namespace) -> int:
     from model.raster import RasterConfig
 
     try:
-        samples = EgoSamples(open_dataset(args.zarr), RasterConfig(map_style=args.map_style))
+        samples = EgoSamples(open_dataset(args.zarr), RasterConfig(style=args.raster_style))
     except DatasetError as error:  # SemanticMapError is one too
         print(f"bcssn-sim raster: {error}", file=sys.stderr)
         return 2

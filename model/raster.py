@@ -24,25 +24,24 @@ is the centre of pixel ``image[112, 56]``. Ahead of the ego is to the right, the
     row 223+--------------------+----------------------------------+
                               (+y, the ego's left, points up)
 
-Drawing, as l5kit does it: agents and the ego are oriented boxes (length along their yaw, width
-across), all of a channel's boxes filled by one anti-aliased ``cv2.fillPoly`` at 1/512 px (``shift=9``,
-coordinates truncated as l5kit truncates them). The anti-aliased edge reaches past the outline, so a
-box covers about 1.3 px more than its size in each direction, and where two boxes of one channel
-overlap the single even-odd fill leaves their intersection empty: both are l5kit's behaviour, kept so
-that a network trained on l5kit's rasters sees the same picture here. The agents channel holds every
-agent of the frame (callers filter first, e.g. l5kit's label filter).
+Drawing: agents and the ego are oriented boxes (length along their yaw, width across), filled
+anti-aliased at 1/512 px (``shift=9``); the agents channel holds every agent of the frame (callers
+filter first, e.g. l5kit's label filter). Map: the lane area between each lane's two boundaries filled
+lane by lane, both boundaries drawn as lane lines coloured by the state of the active traffic-light face
+that controls the lane (red, yellow, green; l5kit's lane colour otherwise), crosswalks drawn as closed
+outlines. Two styles (``RasterConfig.style``):
 
-Map: the lane area between each lane's two boundaries filled lane by lane, both boundaries drawn as
-lane lines coloured by the state of the active traffic-light face that controls the lane (red,
-yellow, green; l5kit's lane colour otherwise), crosswalks drawn as closed outlines. Two styles
-(``RasterConfig.map_style``):
-
-- ``"l5kit"``: l5kit's ``py_semantic`` exactly: white background, anti-aliased near-black road, each
-  boundary first resampled to 20 points (l5kit's ``INTER_ENSURE_LEN``).
-- ``"dark"`` (the default; the shipped checkpoints were trained on its map, with boxes that were then
-  about 1 px thinner): black background, so an absent map is three all-zero channels like an empty
-  agents channel, a mid-grey road filled without anti-aliasing, the map's own vertices; lane lines and
-  crosswalks in l5kit's colours.
+- ``"l5kit"``: l5kit's ``py_semantic`` exactly. All boxes of a channel in one ``cv2.fillPoly`` with
+  coordinates truncated as l5kit truncates them: the anti-aliased edge makes a box about 1.3 px larger
+  than its size in each direction, and where two boxes of one channel overlap the even-odd fill leaves
+  their intersection empty. White background, anti-aliased near-black road, each boundary first
+  resampled to 20 points (l5kit's ``INTER_ENSURE_LEN``).
+- ``"bcssn"`` (the default: what the shipped checkpoints were trained on; on l5kit's boxes the shipped
+  BCSSN collided twice as often in the closed-loop suite). Boxes shrunk by cv2's anti-aliasing growth
+  and filled one by one, so a box's pixel sum is its area and overlapping boxes are both filled; a
+  black background, so an absent map is three all-zero channels like an empty agents channel; a
+  mid-grey road filled without anti-aliasing on the map's own vertices; lane lines and crosswalks in
+  l5kit's colours.
 """
 
 import threading
@@ -67,37 +66,43 @@ BOUNDARY_POINTS = 20  # l5kit resamples both boundaries of every lane to this ma
 
 
 @dataclass(frozen=True)
-class MapStyle:
-    """How the map channels are painted (RGB, 0..255)."""
+class RasterStyle:
+    """How boxes and map are drawn (colours RGB, 0..255)."""
 
+    l5kit_exact: bool  # l5kit's boxes (one fillPoly per channel) and truncated coordinates; else area-true
+    # boxes one by one and rounded coordinates
     background: int
     road_rgb: tuple[int, int, int]
     road_line_type: int  # cv2 line type of the lane-area fill
     boundary_points: int | None  # resample each lane boundary to this many points (None: as the map has them)
 
 
-MAP_STYLES: dict[str, MapStyle] = {
-    "l5kit": MapStyle(background=255, road_rgb=(17, 17, 31), road_line_type=cv2.LINE_AA,
-                      boundary_points=BOUNDARY_POINTS),
-    "dark": MapStyle(background=0, road_rgb=(128, 128, 128), road_line_type=cv2.LINE_8,
-                     boundary_points=None),
+RASTER_STYLES: dict[str, RasterStyle] = {
+    "l5kit": RasterStyle(l5kit_exact=True, background=255, road_rgb=(17, 17, 31), road_line_type=cv2.LINE_AA,
+                         boundary_points=BOUNDARY_POINTS),
+    "bcssn": RasterStyle(l5kit_exact=False, background=0, road_rgb=(128, 128, 128), road_line_type=cv2.LINE_8,
+                         boundary_points=None),
 }
-LANE_AREA_RGB: tuple[int, int, int] = MAP_STYLES["dark"].road_rgb
+LANE_AREA_RGB: tuple[int, int, int] = RASTER_STYLES["bcssn"].road_rgb
 
 # cv2 draws integer coordinates; with ``shift`` bits they are fixed point, i.e. 1/512 px precision.
 _CV2_SHIFT = 9
 _CV2_SCALE = float(1 << _CV2_SHIFT)
 _PREPARED_MAP_CACHE_SIZE = 32
+# cv2's anti-aliased fill grows a polygon by about this much on every side (measured against exact
+# pixel coverage of random boxes); the bcssn style shrinks boxes by it so their drawn area is their true area.
+_CV2_AA_GROWTH_PX = 0.65
 
 
 @dataclass(frozen=True)
 class RasterConfig:
-    """Raster geometry and map palette. ``ego_center`` is (from the left, from the bottom) as fractions of the size."""
+    """Raster geometry and drawing style. ``ego_center`` is (from the left, from the bottom) as fractions of the
+    size."""
 
     size_px: int = 224
     pixel_size_m: float = 0.5
     ego_center: tuple[float, float] = (0.25, 0.5)
-    map_style: Literal["l5kit", "dark"] = "dark"
+    style: Literal["l5kit", "bcssn"] = "bcssn"
 
     @property
     def radius_m(self) -> float:
@@ -109,7 +114,7 @@ class RasterConfig:
 
 
 DEFAULT_CONFIG = RasterConfig()
-L5KIT_CONFIG = RasterConfig(map_style="l5kit")
+L5KIT_CONFIG = RasterConfig(style="l5kit")
 
 
 def raster_from_ego(config: RasterConfig = DEFAULT_CONFIG) -> np.ndarray:
@@ -135,10 +140,11 @@ def _apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ matrix[:2, :2].T + matrix[:2, 2]
 
 
-def _fixed_point(points_px: np.ndarray) -> np.ndarray:
-    """Float pixel coordinates -> int32 for cv2 calls with ``shift=_CV2_SHIFT``, truncated toward zero as l5kit
-    does (rounding would move edges by up to 1/1024 px and change anti-aliased pixels by one level)."""
-    return (points_px * _CV2_SCALE).astype(np.int32)
+def _fixed_point(points_px: np.ndarray, truncate: bool = True) -> np.ndarray:
+    """Float pixel coordinates -> int32 for cv2 calls with ``shift=_CV2_SHIFT``: truncated toward zero as l5kit
+    does, or rounded (the bcssn style's boxes; either moves an edge by under 1/512 px)."""
+    scaled = points_px * _CV2_SCALE
+    return (scaled if truncate else np.round(scaled)).astype(np.int32)
 
 
 def box_corners_world(xy_m: np.ndarray, yaw_rad: np.ndarray, extent_m: np.ndarray) -> np.ndarray:
@@ -154,7 +160,7 @@ def box_corners_world(xy_m: np.ndarray, yaw_rad: np.ndarray, extent_m: np.ndarra
 
 def _draw_boxes(image: np.ndarray, matrix: np.ndarray, xy_m: np.ndarray, yaw_rad: np.ndarray,
                 extent_m: np.ndarray, ego_xy_m: np.ndarray, config: RasterConfig) -> None:
-    """Fill the boxes near the ego into the uint8 single-channel ``image`` (255 inside), in one call."""
+    """Fill the boxes near the ego into the uint8 single-channel ``image`` (255 inside), in the config's style."""
     xy_m = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
     if len(xy_m) == 0:
         return
@@ -164,8 +170,15 @@ def _draw_boxes(image: np.ndarray, matrix: np.ndarray, xy_m: np.ndarray, yaw_rad
     near = np.hypot(*(xy_m - ego_xy_m).T) < reach
     if not near.any():
         return
-    corners = box_corners_world(xy_m[near], np.asarray(yaw_rad, dtype=np.float64).reshape(-1)[near], extent_m[near])
-    cv2.fillPoly(image, list(_fixed_point(_apply(matrix, corners))), 255, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
+    yaw_rad = np.asarray(yaw_rad, dtype=np.float64).reshape(-1)[near]
+    if RASTER_STYLES[config.style].l5kit_exact:
+        corners = box_corners_world(xy_m[near], yaw_rad, extent_m[near])
+        cv2.fillPoly(image, list(_fixed_point(_apply(matrix, corners))), 255, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
+        return
+    drawn_extent_m = np.maximum(extent_m[near] - 2.0 * _CV2_AA_GROWTH_PX * config.pixel_size_m, 0.0)
+    corners = box_corners_world(xy_m[near], yaw_rad, drawn_extent_m)
+    for box in _fixed_point(_apply(matrix, corners), truncate=False):
+        cv2.fillConvexPoly(image, box, 255, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
 
 
 @dataclass(frozen=True)
@@ -195,7 +208,7 @@ def resample_polyline(points: np.ndarray, count: int) -> np.ndarray:
     return np.stack([np.interp(steps, along, points[:, 0]), np.interp(steps, along, points[:, 1])], axis=-1)
 
 
-def prepare_map(road_map: RoadMap, style: MapStyle = MAP_STYLES["dark"]) -> PreparedMap:
+def prepare_map(road_map: RoadMap, style: RasterStyle = RASTER_STYLES["bcssn"]) -> PreparedMap:
     """Precompute lane polygons, lane lines and bounding boxes of ``road_map`` (done once per map and style)."""
     lefts = [np.asarray(b, dtype=np.float64).reshape(-1, 2) for b in road_map.left_boundaries]
     rights = [np.asarray(b, dtype=np.float64).reshape(-1, 2) for b in road_map.right_boundaries]
@@ -216,15 +229,15 @@ _prepared_maps: "OrderedDict[tuple[int, str], tuple[RoadMap, PreparedMap]]" = Or
 _prepared_maps_lock = threading.Lock()
 
 
-def prepared_map(road_map: RoadMap, map_style: str = "dark") -> PreparedMap:
+def prepared_map(road_map: RoadMap, style: str = "bcssn") -> PreparedMap:
     """``prepare_map`` with a small LRU cache keyed by object identity (RoadMap holds arrays: unhashable)."""
-    key = (id(road_map), map_style)
+    key = (id(road_map), style)
     with _prepared_maps_lock:
         hit = _prepared_maps.get(key)
         if hit is not None and hit[0] is road_map:
             _prepared_maps.move_to_end(key)
             return hit[1]
-    prepared = prepare_map(road_map, MAP_STYLES[map_style])
+    prepared = prepare_map(road_map, RASTER_STYLES[style])
     with _prepared_maps_lock:
         _prepared_maps[key] = (road_map, prepared)
         while len(_prepared_maps) > _PREPARED_MAP_CACHE_SIZE:
@@ -248,11 +261,11 @@ def _visible(bounds: np.ndarray, view: np.ndarray) -> np.ndarray:
     return np.nonzero(inside)[0]
 
 
-def _to_raster(polylines: list[np.ndarray], matrix: np.ndarray) -> list[np.ndarray]:
+def _to_raster(polylines: list[np.ndarray], matrix: np.ndarray, truncate: bool) -> list[np.ndarray]:
     """Transform many polylines with one matrix product, back into per-polyline int32 arrays."""
     if not polylines:
         return []
-    stacked = _fixed_point(_apply(matrix, np.concatenate(polylines)))
+    stacked = _fixed_point(_apply(matrix, np.concatenate(polylines)), truncate)
     return np.split(stacked, np.cumsum([len(p) for p in polylines])[:-1])
 
 
@@ -268,11 +281,11 @@ def _lane_colour(controls: tuple[str, ...], prepared: PreparedMap, active_faces:
 def _draw_map(image: np.ndarray, matrix: np.ndarray, prepared: PreparedMap, config: RasterConfig,
               active_faces: Collection[str]) -> None:
     """Lane areas, lane lines and crosswalks into the uint8 RGB ``image``, in l5kit's order."""
-    style = MAP_STYLES[config.map_style]
+    style = RASTER_STYLES[config.style]
     view = _view_bounds_world(matrix, config)
     lanes = _visible(prepared.lane_bounds, view)
     # One fillPoly per lane: a single call would XOR overlapping lanes (junctions) into holes.
-    for area in _to_raster([prepared.lane_areas[i] for i in lanes], matrix):
+    for area in _to_raster([prepared.lane_areas[i] for i in lanes], matrix, style.l5kit_exact):
         cv2.fillPoly(image, [area], style.road_rgb, lineType=style.road_line_type, shift=_CV2_SHIFT)
     # Lines of one colour in one call, colours in the order their first lane comes (as l5kit draws them).
     by_colour: dict[tuple[int, ...], list[np.ndarray]] = {}
@@ -280,8 +293,10 @@ def _draw_map(image: np.ndarray, matrix: np.ndarray, prepared: PreparedMap, conf
         lines = by_colour.setdefault(_lane_colour(prepared.lane_controls[i], prepared, active_faces), [])
         lines.extend(prepared.lane_lines[2 * i: 2 * i + 2])
     for colour, lines in by_colour.items():
-        cv2.polylines(image, _to_raster(lines, matrix), False, colour, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
-    crossings = _to_raster([prepared.crosswalks[i] for i in _visible(prepared.crosswalk_bounds, view)], matrix)
+        cv2.polylines(image, _to_raster(lines, matrix, style.l5kit_exact), False, colour, lineType=cv2.LINE_AA,
+                      shift=_CV2_SHIFT)
+    crossings = _to_raster([prepared.crosswalks[i] for i in _visible(prepared.crosswalk_bounds, view)], matrix,
+                           style.l5kit_exact)
     if crossings:
         cv2.polylines(image, crossings, True, CROSSWALK_RGB, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
 
@@ -302,8 +317,8 @@ def render_map(road_map: RoadMap, matrix: np.ndarray, config: RasterConfig = DEF
                active_faces: Collection[str] = ()) -> np.ndarray:
     """(H, W, 3) uint8 RGB map channels; ``matrix`` is ``raster_from_world`` of the ego to centre on;
     ``active_faces``: ids of the traffic-light faces that are on in this frame."""
-    image = np.full((config.size_px, config.size_px, 3), MAP_STYLES[config.map_style].background, dtype=np.uint8)
-    _draw_map(image, matrix, prepared_map(road_map, config.map_style), config, active_faces)
+    image = np.full((config.size_px, config.size_px, 3), RASTER_STYLES[config.style].background, dtype=np.uint8)
+    _draw_map(image, matrix, prepared_map(road_map, config.style), config, active_faces)
     return image
 
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from model.raster import (CROSSWALK_RGB, FACE_RGB, L5KIT_CONFIG, LANE_AREA_RGB, LANE_LINE_RGB, MAP_STYLES, RasterConfig,
-                          prepared_map, raster_from_world, rasterize, resample_polyline)
+from model.raster import (CROSSWALK_RGB, FACE_RGB, L5KIT_CONFIG, LANE_AREA_RGB, LANE_LINE_RGB, RASTER_STYLES,
+                          RasterConfig, prepared_map, raster_from_world, rasterize, resample_polyline)
 from model.scene import EMPTY_MAP, RoadMap, SceneFrame, ego_to_world
 
 EGO_EXTENT_M = np.array([4.869, 1.852])
@@ -49,12 +49,22 @@ def test_shape_dtype_range_and_empty_channels():
 
 
 @pytest.mark.parametrize("ego_yaw", [0.0, 0.7, -2.5])
-def test_ego_box_is_centred_at_l5kit_pixel_and_grown_by_the_anti_aliased_edge(ego_yaw):
+def test_ego_box_is_centred_at_l5kit_pixel_with_its_true_size(ego_yaw):
     ego = rasterize(make_frame(ego_xy=(123.4, -56.7), ego_yaw=ego_yaw), EMPTY_MAP)[..., 1]
     row, col = centroid_rc(ego)
     assert row == pytest.approx(EGO_ROW, abs=0.05) and col == pytest.approx(EGO_COL, abs=0.05)
-    # The ego always points right: its length runs along the row, its width along the column, each
-    # longer than the box by l5kit's anti-aliased edge.
+    # The ego always points right: its length runs along the row, its width along the column.
+    assert ego[EGO_ROW].sum() == pytest.approx(EGO_EXTENT_M[0] / 0.5, abs=0.35)
+    assert ego[:, EGO_COL].sum() == pytest.approx(EGO_EXTENT_M[1] / 0.5, abs=0.35)
+    assert ego.sum() == pytest.approx(np.prod(EGO_EXTENT_M) / 0.25, rel=0.06)
+
+
+@pytest.mark.parametrize("ego_yaw", [0.0, 0.7, -2.5])
+def test_l5kit_style_boxes_are_grown_by_the_anti_aliased_edge(ego_yaw):
+    ego = rasterize(make_frame(ego_xy=(123.4, -56.7), ego_yaw=ego_yaw), EMPTY_MAP, L5KIT_CONFIG)[..., 1]
+    row, col = centroid_rc(ego)
+    assert row == pytest.approx(EGO_ROW, abs=0.05) and col == pytest.approx(EGO_COL, abs=0.05)
+    # Each side longer than the box by l5kit's anti-aliased edge.
     for along, size_m in ((ego[EGO_ROW], EGO_EXTENT_M[0]), (ego[:, EGO_COL], EGO_EXTENT_M[1])):
         assert AA_GROWTH_PX[0] < along.sum() - size_m / 0.5 < AA_GROWTH_PX[1]
     assert np.all(ego[EGO_ROW, EGO_COL - 3: EGO_COL + 4] == 1.0), "the inside is solid"
@@ -77,12 +87,20 @@ def test_agent_yaw_turns_its_box():
     assert rows.max() - rows.min() > 2 * (cols.max() - cols.min()), "a perpendicular agent is tall, not wide"
 
 
-def test_overlapping_agents_leave_their_intersection_empty_as_l5kit_does():
-    image = rasterize(make_frame(agents_ego_xy=[(20.0, 0.0), (21.0, 0.5)], agents_rel_yaw=[0.0, 0.3],
-                                 agents_extent=[(4.0, 2.0), (4.0, 2.0)]), EMPTY_MAP)
+def overlapping_agents(config: RasterConfig) -> np.ndarray:
+    return rasterize(make_frame(agents_ego_xy=[(20.0, 0.0), (21.0, 0.5)], agents_rel_yaw=[0.0, 0.3],
+                                agents_extent=[(4.0, 2.0), (4.0, 2.0)]), EMPTY_MAP, config)[..., 0]
+
+
+def test_overlapping_agents_are_both_filled():
+    assert overlapping_agents(RasterConfig())[EGO_ROW, EGO_COL + 40] == 1.0, "the overlap of two boxes is inside both"
+
+
+def test_l5kit_style_leaves_the_intersection_of_overlapping_agents_empty():
+    agents = overlapping_agents(L5KIT_CONFIG)
     # l5kit fills all boxes with one even-odd cv2.fillPoly: inside both is outside the union.
-    assert image[EGO_ROW, EGO_COL + 40, 0] == 0.0
-    assert image[EGO_ROW - 2, EGO_COL + 36, 0] == 1.0 and image[EGO_ROW, EGO_COL + 45, 0] == 1.0, "the rest is filled"
+    assert agents[EGO_ROW, EGO_COL + 40] == 0.0
+    assert agents[EGO_ROW - 2, EGO_COL + 36] == 1.0 and agents[EGO_ROW, EGO_COL + 45] == 1.0, "the rest is filled"
 
 
 def test_agents_outside_the_raster_are_not_drawn():
@@ -148,7 +166,7 @@ def controlled_lane_map() -> RoadMap:
 
 def test_l5kit_style_has_a_white_background_and_its_road_colour():
     rgb = np.round(rasterize(make_frame(), straight_lane_map(), L5KIT_CONFIG)[..., 2:] * 255).astype(int)
-    assert tuple(rgb[EGO_ROW, EGO_COL]) == MAP_STYLES["l5kit"].road_rgb
+    assert tuple(rgb[EGO_ROW, EGO_COL]) == RASTER_STYLES["l5kit"].road_rgb
     assert tuple(rgb[EGO_ROW - 30, EGO_COL]) == (255, 255, 255), "off the road is white"
     assert tuple(rasterize(make_frame(), EMPTY_MAP, L5KIT_CONFIG)[0, 0, 2:]) == (1.0, 1.0, 1.0)
 
@@ -169,4 +187,4 @@ def test_l5kit_style_resamples_each_boundary_to_20_points():
     assert np.allclose(np.linalg.norm(np.diff(points, axis=0), axis=1)[[0, 5]], 20.0 / 19), "even spacing"
     road_map = RoadMap(lane_ids=("a",), left_boundaries=(bent,), right_boundaries=(bent + [1.0, -1.0],))
     assert len(prepared_map(road_map, "l5kit").lane_lines[0]) == 20
-    assert len(prepared_map(road_map, "dark").lane_lines[0]) == 3, "the dark style draws the map's own vertices"
+    assert len(prepared_map(road_map, "bcssn").lane_lines[0]) == 3, "the bcssn style draws the map's own vertices"

@@ -34,9 +34,8 @@ def test_ego_box_position_and_size(sample, i):
     rows, cols = np.indices(ego.shape)
     assert (rows * ego).sum() / ego.sum() == pytest.approx(EGO_ROW, abs=0.05)
     assert (cols * ego).sum() / ego.sum() == pytest.approx(EGO_COL, abs=0.05)
-    # 4.869 m long (9.7 px along the row), 1.852 m wide (3.7 px), each grown by l5kit's anti-aliased edge
-    assert 1.0 < ego[EGO_ROW].sum() - EGO_EXTENT_M[0] / 0.5 < 2.0
-    assert 1.0 < ego[:, EGO_COL].sum() - EGO_EXTENT_M[1] / 0.5 < 2.0
+    assert ego[EGO_ROW].sum() == pytest.approx(EGO_EXTENT_M[0] / 0.5, abs=0.35), "4.869 m long: ~9.7 px along the row"
+    assert ego[:, EGO_COL].sum() == pytest.approx(EGO_EXTENT_M[1] / 0.5, abs=0.35), "1.852 m wide: ~3.7 px"
 
 
 @pytest.mark.parametrize("i", FRAMES)
@@ -79,8 +78,7 @@ def test_only_agents_passing_the_label_filter_are_drawn(sample, i):
     assert len(dropped) > 5 and len(kept_cars) > 3
     agents = raster(sample, i)[..., 0]
     assert np.all(agents[pixels[dropped, 0], pixels[dropped, 1]] == 0.0)
-    # > 0.5, not 1: where two logged boxes overlap, l5kit's single even-odd fill thins the shared pixels
-    assert np.all(agents[pixels[kept_cars, 0], pixels[kept_cars, 1]] > 0.5)
+    assert np.all(agents[pixels[kept_cars, 0], pixels[kept_cars, 1]] > 0.9)
 
 
 def test_a_lane_takes_its_logged_light_s_colour_while_the_face_is_on(sample):
@@ -89,7 +87,8 @@ def test_a_lane_takes_its_logged_light_s_colour_while_the_face_is_on(sample):
     path = sample.ego_xy_m[::10]
     tangent = np.gradient(path, axis=0)
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=-1) / np.linalg.norm(tangent, axis=-1, keepdims=True)
-    lane = RoadMap(lane_ids=("logged",), left_boundaries=(path + 1.75 * normal,), right_boundaries=(path - 1.75 * normal,),
+    lane = RoadMap(lane_ids=("logged",), left_boundaries=(path + 1.75 * normal,),
+                   right_boundaries=(path - 1.75 * normal,),
                    lane_traffic_controls=(("+Y8k",),), face_colors=(("+Y8k", "red"),))
     samples = EgoSamples(L5kitZarr(sample.path, semantic_map=lane), L5KIT_CONFIG)
     assert "+Y8k" in sample.active_faces(50) and "+Y8k" not in sample.active_faces(150)

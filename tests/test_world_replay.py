@@ -26,7 +26,8 @@ from world.sim import MockWorld
 def action_to(world: ReplayWorld, xy_m: np.ndarray, yaw_rad: float) -> Action:
     """An action whose first world waypoint is the given pose (the rest repeat it)."""
     plan = np.tile([xy_m[0], xy_m[1], yaw_rad], (12, 1))
-    return Action(world_id="t", episode_id=world.episode_id, step=world.step, trajectory_ego=waypoints(np.zeros((12, 3))),
+    return Action(world_id="t", episode_id=world.episode_id, step=world.step,
+                  trajectory_ego=waypoints(np.zeros((12, 3))),
                   trajectory_world=waypoints(plan), controls=Controls(drive_force_n=0, brake_force_n=0, steering_rad=0),
                   planner_latency_ms=0.0)
 
@@ -114,7 +115,8 @@ def test_an_ego_that_leaves_the_map_ends_its_episode(tmp_path):
 
 
 def test_bad_scene_choices_are_refused(sample):
-    assert parse_scenes(":", 5) == range(5) and parse_scenes("1:3", 5) == range(1, 3) and parse_scenes("2", 5) == range(2, 3)
+    assert parse_scenes(":", 5) == range(5) and parse_scenes("1:3", 5) == range(1, 3)
+    assert parse_scenes("2", 5) == range(2, 3)
     for text in ("3:9", "x", "4:2"):
         with pytest.raises(ReplayError):
             parse_scenes(text, 5)

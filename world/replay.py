@@ -77,7 +77,8 @@ class _MapSegments:
 
     @staticmethod
     def of(road_map: RoadMap) -> "_MapSegments":
-        lines = [np.asarray(b, dtype=np.float64).reshape(-1, 2) for b in road_map.left_boundaries + road_map.right_boundaries]
+        boundaries = road_map.left_boundaries + road_map.right_boundaries
+        lines = [np.asarray(b, dtype=np.float64).reshape(-1, 2) for b in boundaries]
         if not lines:
             return _MapSegments(np.zeros((0, 2)), np.zeros((0, 2)))
         return _MapSegments(np.concatenate([line[:-1] for line in lines]), np.concatenate([line[1:] for line in lines]))
@@ -186,10 +187,12 @@ class ReplayWorld:
         head = simulated[:int(len(simulated) * REFERENCE_SCENE_FRACTION)]
         to_reference = np.linalg.norm(head[:, None] - logged[None], axis=-1).min(axis=1) if len(head) else np.zeros(0)
         failed = {"displacement_error_l2": bool(displacement.max() > MAX_DISPLACEMENT_ERROR_M),
-                  "distance_ref_trajectory": bool(len(to_reference) and to_reference.max() > MAX_DISTANCE_TO_REFERENCE_M),
+                  "distance_ref_trajectory": bool(len(to_reference)
+                                                  and to_reference.max() > MAX_DISTANCE_TO_REFERENCE_M),
                   **{f"collision_{t.value}": self.collision_frames[t] > 0 for t in CollisionType}}
         return ReplaySceneMetrics(scene_index=int(self.scene_index), steps=self.step,
-                                  simulated_miles=miles_driven(simulated), displacement_error_l2_m=displacement.tolist(),
+                                  simulated_miles=miles_driven(simulated),
+                                  displacement_error_l2_m=displacement.tolist(),
                                   distance_to_reference_m=to_reference.tolist(),
                                   collision_frames=dict(self.collision_frames), failed=failed,
                                   left_map_at_step=self.left_map_at_step)
@@ -247,7 +250,8 @@ def format_summary(summary: ReplaySummary) -> str:
              f"{summary.simulated_miles:.3f} simulated miles ({summary.simulated_miles * METRES_PER_MILE:.0f} m)",
              f"displacement error L2: mean {summary.displacement_error_l2_mean_m:.2f} m, max "
              f"{summary.displacement_error_l2_max_m:.2f} m; distance to the logged path: max "
-             f"{summary.distance_to_reference_max_m:.2f} m; scenes that left the map: {summary.scenes_that_left_the_map}",
+             f"{summary.distance_to_reference_max_m:.2f} m; scenes that left the map: "
+             f"{summary.scenes_that_left_the_map}",
              f"{'validator':<26}{'failed scenes':>14}{'per 1000 miles':>16}   95 % interval"]
     for name, rate in summary.validators.items():
         low, high = rate.interval_per_1000_miles
