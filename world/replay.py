@@ -32,7 +32,7 @@ from scipy.stats import chi2
 from bridge.convert import agents_from_scene, ego_state_from_scene, map_message_from_road_map
 from model.data.l5kit_zarr import L5kitZarr
 from model.scene import RoadMap, SceneFrame, wrap_angle
-from unity_protocol.messages import Action, CollisionEvent, CollisionType, MapMessage, Observation
+from unity_protocol.messages import MAX_SPEED_MPS, Action, CollisionEvent, CollisionType, MapMessage, Observation
 from world.collisions import detect_collisions
 from world.metrics import METRES_PER_MILE, EpisodeMetrics, miles_driven
 
@@ -146,7 +146,10 @@ class ReplayWorld:
         """The ego jumps to the plan's first waypoint (l5kit's kinematic update); the log moves on one frame."""
         first = action.trajectory_world[0]
         xy, yaw = np.array([first.x_m, first.y_m]), float(first.yaw_rad)
-        self.ego_velocity_mps = (xy - self.ego_xy_m) / DT_S
+        velocity = (xy - self.ego_xy_m) / DT_S
+        speed = float(np.hypot(*velocity))
+        # the jump is l5kit's; the speed is only its estimate, kept within what an observation may carry
+        self.ego_velocity_mps = velocity * min(1.0, MAX_SPEED_MPS / speed) if speed > 0 else velocity
         self.ego_yaw_rate_radps = float(wrap_angle(yaw - self.ego_yaw_rad)) / DT_S
         self.ego_xy_m, self.ego_yaw_rad = xy, yaw
         self.step += 1
