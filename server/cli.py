@@ -46,7 +46,19 @@ def _recording_args(parser: argparse.ArgumentParser) -> None:
 def _closed_loop_args(parser: argparse.ArgumentParser, default_episodes: int) -> None:
     add_planner_arguments(parser)
     _recording_args(parser)
-    parser.add_argument("--episodes", type=int, default=default_episodes)
+    parser.add_argument("--episodes", type=int, default=default_episodes,
+                        help=f"run episodes 0 .. N-1 of the suite (default {default_episodes}; see --miles)")
+    parser.add_argument("--miles", type=float, default=None, metavar="M",
+                        help="instead of --episodes: run episodes in id order until the finished ones 0 .. K-1 "
+                             "cover at least M miles (K does not depend on --worlds)")
+    parser.add_argument("--worlds", type=int, default=None, metavar="N",
+                        help="concurrent worlds, each its own Zenoh client (default 4 per core, at most 64; 1 with "
+                             "--record-zarr)")
+    parser.add_argument("--world-processes", type=int, default=None, metavar="P",
+                        help="spread the worlds over P `bcssn-sim world` processes (default one per two cores)")
+    parser.add_argument("--planner-threads", type=int, default=None, metavar="T",
+                        help="the server's torch / ONNX Runtime threads (default: the cores the world processes leave)")
+    parser.add_argument("--label", default=None, help="row name of this result in `bcssn-sim report`")
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED+i")
     parser.add_argument("--scenario", default="all", help="one scenario of the suite, or all (cycled)")
     parser.add_argument("--perception", choices=("privileged", "camera"), default="privileged",

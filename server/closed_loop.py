@@ -1,12 +1,12 @@
-"""Closed-loop runs as two processes: a server and a mock world talking over Zenoh on loopback.
+"""Closed-loop runs as separate processes: a server and mock-world processes talking over Zenoh on loopback.
 
-``demo`` and ``eval`` share this: start ``bcssn-sim serve`` and ``bcssn-sim world`` as child
-processes (the world reaches the server only through Zenoh, exactly as Unity would), wait for the
-world to finish the suite, stop the server, merge both sides' figures, print the table.
+``demo`` and ``eval`` share this: start ``bcssn-sim serve`` and ``--world-processes`` processes of
+``bcssn-sim world`` (the worlds reach the server only through Zenoh, exactly as Unity would), hand out
+episode ids to whichever world is free (``model.evaluation.dispatch``), stop the server, and write one
+``EvalResult`` from the worlds' episode outcomes and the server's own figures (batching, ADE/FDE).
 """
 
 import argparse
-import json
 import os
 import select
 import signal
@@ -14,11 +14,36 @@ import socket
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from tqdm import tqdm
+
+from model.evaluation.displacement import DisplacementSummary
+from model.evaluation.dispatch import Dispatcher, EpisodeTarget
+from model.evaluation.episodes import EpisodeMetrics
+from model.evaluation.result import Batching, EvalResult, RunSettings
+from model.evaluation.table import format_table
+
 SERVER_READY_TIMEOUT_S = 120.0
+MAX_WORLDS = 256
+
+
+def default_worlds(cpus: int | None = None) -> int:
+    """Lockstep worlds wait for the server most of the time, so a few per core keep it busy."""
+    return min(64, 4 * (cpus or os.cpu_count() or 1))
+
+
+def default_world_processes(worlds: int, cpus: int | None = None) -> int:
+    """One process per two cores (threads of one process share its interpreter lock), at most one per world."""
+    return max(1, min(worlds, (cpus or os.cpu_count() or 1) // 2))
+
+
+def default_planner_threads(world_processes: int, cpus: int | None = None) -> int:
+    """The cores the world processes leave (torch's default of all cores fights them and Zenoh's threads)."""
+    return max(1, (cpus or os.cpu_count() or 1) - world_processes)
 
 
 def free_endpoint(host: str = "127.0.0.1") -> str:
@@ -46,62 +71,134 @@ def server_command(args: argparse.Namespace, endpoint: str, stats_path: Path, re
     return cli_command(*command)
 
 
-def world_command(args: argparse.Namespace, endpoint: str, metrics_path: Path) -> list[str]:
-    command = ["world", "--connect", endpoint, "--scenario", args.scenario, "--episodes", str(args.episodes),
-               "--seed", str(args.seed), "--json", str(metrics_path), "--perception", args.perception,
-               "--ego-model", args.ego_model]
+def world_command(args: argparse.Namespace, endpoint: str, worlds: int, process_index: int) -> list[str]:
+    command = ["world", "--connect", endpoint, "--scenario", args.scenario, "--seed", str(args.seed),
+               "--perception", args.perception, "--ego-model", args.ego_model, "--worlds", str(worlds),
+               "--world-id", f"eval-{os.getpid()}-{process_index}", "--episodes-from-stdin", "--no-progress"]
     if args.record_zarr:
         command += ["--record", str(args.record_zarr)]
     return cli_command(*command)
 
 
+class RunConfig:
+    """The validated shape of a run: worlds, processes, planner threads and the episode target."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        if args.worlds is not None and args.worlds < 1:
+            raise ValueError(f"--worlds must be >= 1, got {args.worlds}")
+        if args.worlds is not None and args.worlds > MAX_WORLDS:
+            raise ValueError(f"--worlds {args.worlds} is more than the {MAX_WORLDS} one eval starts")
+        if args.world_processes is not None and args.world_processes < 1:
+            raise ValueError(f"--world-processes must be >= 1, got {args.world_processes}")
+        if args.miles is not None and not args.miles > 0:
+            raise ValueError(f"--miles must be > 0, got {args.miles}")
+        self.target = (EpisodeTarget(miles=args.miles) if args.miles is not None
+                       else EpisodeTarget(episodes=args.episodes))
+        one_world = args.record_zarr is not None
+        self.worlds = args.worlds or (1 if one_world else default_worlds())
+        self.world_processes = min(self.worlds, args.world_processes or default_world_processes(self.worlds))
+        if one_world and self.worlds != 1:
+            raise ValueError("--record-zarr writes one zarr from one world: use --worlds 1")
+        self.planner_threads = args.planner_threads or default_planner_threads(self.world_processes)
+
+    def slots(self) -> list[int]:
+        """Worlds per process, as even as possible."""
+        base, extra = divmod(self.worlds, self.world_processes)
+        return [base + (k < extra) for k in range(self.world_processes)]
+
+
 def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> int:
-    """Run the suite; print the table; write ``args.json``. Returns the world's exit code."""
+    """Run the episodes; print the table; write ``args.json``. Non-zero when episodes are missing."""
+    try:
+        config = RunConfig(args)
+    except ValueError as exc:
+        print(f"bcssn-sim: {exc}", file=sys.stderr)
+        return 2
     endpoint = args.listen or free_endpoint()
+    started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
-        stats_path, metrics_path = Path(tmp) / "server.json", Path(tmp) / "world.json"
-        with serving(server_command(args, endpoint, stats_path, reference_planner)):
-            world = subprocess.run(world_command(args, endpoint, metrics_path), env=_child_env())
-        if world.returncode != 0 or not metrics_path.exists():
-            print(f"the world exited with code {world.returncode}", file=sys.stderr)
-            return world.returncode or 1
-        metrics = json.loads(metrics_path.read_text())
-        if stats_path.exists():
-            metrics.update(_eval_fields(json.loads(stats_path.read_text()), reference_planner))
-    print(extras_line(metrics))
+        stats_path = Path(tmp) / "server.json"
+        server_env = _child_env(OMP_NUM_THREADS=str(config.planner_threads),
+                                BCSSN_PLANNER_THREADS=str(config.planner_threads))
+        with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
+            outcome = _run_worlds(args, config, endpoint)
+        wall_s = time.perf_counter() - started
+        stats = _server_stats(stats_path)
+    run = RunSettings(scenario=args.scenario, seed=args.seed, episodes_requested=config.target.episodes,
+                      miles_target=config.target.miles, worlds=config.worlds, world_processes=config.world_processes,
+                      ego_model=args.ego_model, perception=args.perception)
+    result = EvalResult.build(
+        stats.planner if stats else args.planner, run, outcome.episodes, label=args.label,
+        checkpoint=None if args.checkpoint is None else str(args.checkpoint), rerun_episodes=outcome.rerun,
+        missing_episodes=outcome.missing, episodes_beyond_target=outcome.beyond_target, wall_s=wall_s,
+        batching=None if stats is None else Batching(batches=stats.batches, mean_batch_size=stats.mean_batch_size),
+        displacement=None if stats is None or reference_planner is None else DisplacementSummary(
+            reference_planner=reference_planner, ade_m=stats.ade_m, fde_m=stats.fde_m,
+            steps_compared=stats.steps_compared))
+    print(format_table(result))
+    print(extras_line(result))
+    for error in outcome.errors:
+        print(f"bcssn-sim: {error}", file=sys.stderr)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(metrics, indent=2) + "\n")
+        result.write(args.json)
         print(f"metrics written to {args.json}")
+    if not outcome.target_met:
+        print(f"bcssn-sim: the run is incomplete: episodes {outcome.missing} are missing"
+              + ("" if config.target.miles is None else f"; {result.miles:.2f} of {config.target.miles} miles"),
+              file=sys.stderr)
+        return 1
     return 0
 
 
-def _eval_fields(stats: dict, reference_planner: str | None) -> dict:
-    fields = {"planner": stats["planner"], "batches": stats["batches"], "mean_batch_size": stats["mean_batch_size"]}
-    if reference_planner:
-        fields.update({"reference_planner": reference_planner, "ade_m": stats["ade_m"], "fde_m": stats["fde_m"]})
-    return fields
+def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str):
+    world_env = _child_env(OMP_NUM_THREADS="1")
+    processes = [subprocess.Popen(world_command(args, endpoint, n, k), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  text=True, env=world_env) for k, n in enumerate(config.slots())]
+    total = config.target.episodes
+    bar = tqdm(total=total if total is not None else config.target.miles, unit="episode" if total else "mi",
+               bar_format=None if total else "{l_bar}{bar}| {n:.2f}/{total:.2f} mi [{elapsed}]")
+
+    def progress(metrics: EpisodeMetrics) -> None:  # in miles: episodes beyond the target fill the bar, no more
+        bar.update(1 if total is not None else min(metrics.miles, bar.total - bar.n))
+
+    try:
+        return Dispatcher(processes, config.slots(), config.target, progress).run()
+    finally:
+        bar.close()
+        for process in processes:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
 
 
-def extras_line(metrics: dict) -> str:
-    """What the server adds to the world's table (the world prints the table itself)."""
-    line = f"server: {metrics['batches']} planner calls, mean batch {metrics['mean_batch_size']:.2f} worlds"
-    if "ade_m" in metrics:
-        line += f"; ADE {metrics['ade_m']:.2f} m, FDE {metrics['fde_m']:.2f} m against {metrics['reference_planner']}"
+def _server_stats(path: Path):
+    from server.server import ServerStats  # the server's own typed file
+
+    return ServerStats.model_validate_json(path.read_text()) if path.exists() else None
+
+
+def extras_line(result: EvalResult) -> str:
+    """What the server adds to the worlds' table."""
+    line = ""
+    if result.batching is not None:
+        line = f"server: {result.batching.batches} planner calls, mean batch {result.batching.mean_batch_size:.2f} worlds"
+    d = result.displacement
+    if d is not None and d.ade_m is not None:
+        line += f"; ADE {d.ade_m:.2f} m, FDE {d.fde_m:.2f} m against {d.reference_planner}"
     return line
 
 
-def _child_env() -> dict[str, str]:
-    env = dict(os.environ)
+def _child_env(**overrides: str) -> dict[str, str]:
+    env = {**os.environ, **overrides}
     env.setdefault("PYTHONUNBUFFERED", "1")
     return env
 
 
 @contextmanager
-def serving(command: list[str]) -> Iterator[str]:
+def serving(command: list[str], env: dict[str, str] | None = None) -> Iterator[str]:
     """Run a ``bcssn-sim serve`` command as a child process until the block ends (then SIGINT: a clean
     close, the recording gets its footer); yields the server's ready line, which it also prints."""
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=_child_env())
+    server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, env=env or _child_env())
     try:
         ready = _wait_ready(server)
         print(ready, flush=True)

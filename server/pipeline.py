@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from bridge.convert import scene_from_observation, trajectory_to_world, waypoints
+from model.evaluation.displacement import displacement_errors
 from model.planners.base import Planner, planning_input
 from model.scene import RoadMap, SceneFrame
 from server.perception import CameraTracker
@@ -88,8 +89,3 @@ class PlanningPipeline:
         return StepResult(action=action, scene=scene, raster=raster, forces_n=forces_n,
                           controller_memory=control.memory)
 
-
-def displacement_errors(trajectories: np.ndarray, reference: np.ndarray) -> list[tuple[float, float]]:
-    """Per row of (B, 12, 3) plans: (ADE, FDE) in metres of the xy positions against the reference plans."""
-    distances = np.linalg.norm(trajectories[:, :, :2] - reference[:, :, :2], axis=-1)
-    return [(float(d.mean()), float(d[-1])) for d in distances]

@@ -61,8 +61,8 @@ class ServerStats(BaseModel):
     planner: str
     batches: int
     mean_batch_size: float
-    ade_m: float
-    fde_m: float
+    ade_m: float | None  # None: no reference planner compared
+    fde_m: float | None
     steps_compared: int
 
     def write(self, path: Path) -> None:
@@ -136,10 +136,10 @@ class Server:
 
     def stats(self) -> "ServerStats":
         """Figures only the server sees: batching, and ADE/FDE when a reference planner runs."""
-        ade, fde = (np.mean(self.displacements_m, axis=0) if self.displacements_m else (float("nan"),) * 2)
+        ade, fde = (map(float, np.mean(self.displacements_m, axis=0)) if self.displacements_m else (None, None))
         return ServerStats(planner=self.planner.name, batches=len(self.batch_sizes),
                            mean_batch_size=float(np.mean(self.batch_sizes)) if self.batch_sizes else 0.0,
-                           ade_m=float(ade), fde_m=float(fde), steps_compared=len(self.displacements_m))
+                           ade_m=ade, fde_m=fde, steps_compared=len(self.displacements_m))
 
     def info(self) -> ServerInfo:
         return ServerInfo(server_id=self.settings.server_id, planner=self.planner.name, capabilities=CAPABILITIES,

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
+from model.evaluation.result import CollisionRates
 from model.planners.base import Planner, PlanningInput
 from model.planners.constant_velocity import ConstantVelocityPlanner
 from model.planners.expert import ExpertPlanner
 from model.scene import SceneFrame
 from unity_protocol.messages import CollisionType
 from world.loop import run_local_episode
-from world.metrics import aggregate
 from world.roads import build_town, column_lanes
 from world.scenarios import SCENARIOS
 from world.sim import MockWorld
@@ -112,11 +112,12 @@ def test_expert_collides_far_less_than_constant_velocity_over_the_suite():
     for planner in (ConstantVelocityPlanner(), ExpertPlanner()):
         world = MockWorld()
         episodes = [run_local_episode(world, planner, name, seed) for name in SCENARIOS for seed in seeds]
-        summaries[planner.name] = aggregate(planner.name, episodes)
+        summaries[planner.name] = CollisionRates.of(episodes).total
     cv, expert = summaries["constant-velocity"], summaries["expert"]
-    assert cv.collisions.total >= 12  # each of the 4 provoking scenarios, every seed
-    assert expert.collisions.total <= 1
-    assert cv.collisions_per_1000_miles.total > 10 * max(expert.collisions_per_1000_miles.total, 100.0)
+    assert cv.count >= 12  # each of the 4 provoking scenarios, every seed
+    assert expert.count <= 1
+    assert cv.per_1000_miles > 10 * max(expert.per_1000_miles, 100.0)
+    assert not cv.overlaps(expert)  # 12+ against at most 1 on similar miles: the intervals rank them
     assert expert.miles > 0.8 * cv.miles  # the expert avoids collisions by driving, not by standing still
 
 

@@ -1,28 +1,29 @@
 """A real closed-loop session (server and mock world as processes) recorded to .rrd and read back:
 what the file holds agrees with the world's own metrics, and `rerun rrd verify` accepts it."""
 
-import json
 import subprocess
 import sys
 from pathlib import Path
 
+from model.evaluation.result import EvalResult
 from server.recording import summarize_recording
 
 
 def test_a_demo_session_is_recorded_and_reads_back_with_the_worlds_metrics(tmp_path):
     rrd, metrics_path = tmp_path / "session.rrd", tmp_path / "metrics.json"
     subprocess.run([sys.executable, "-m", "bcssn_sim.cli", "demo", "--planner", "constant-velocity",
-                    "--scenario", "lead_brake", "--episodes", "2", "--seed", "3", "--record", str(rrd),
+                    "--scenario", "lead_brake", "--episodes", "2", "--seed", "3", "--worlds", "1", "--record", str(rrd),
                     "--json", str(metrics_path)], check=True, timeout=240)
-    metrics = json.loads(metrics_path.read_text())
+    metrics = EvalResult.read(metrics_path)
     summary = summarize_recording(rrd)
 
     assert summary.has_footer
     assert summary.planners == ["constant-velocity"]
     assert [(e.scenario, e.seed, e.completed) for e in summary.episodes] == [("lead_brake", 3, True), ("lead_brake", 4, True)]
-    assert summary.total_steps == metrics["steps"]
+    assert summary.total_steps == metrics.steps
     recorded = {kind: summary.collisions.get(kind, 0) for kind in ("front", "side", "rear")}
-    assert recorded == {kind: metrics["collisions"][kind] for kind in ("front", "side", "rear")}
+    rates = metrics.collisions_per_1000_miles
+    assert recorded == {kind: getattr(rates, kind).count for kind in ("front", "side", "rear")}
     assert recorded["front"] >= 1, "constant velocity into a braking lead car must be recorded as a front collision"
     rerun = Path(sys.executable).with_name("rerun")
     verify = subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)

@@ -1,51 +1,70 @@
-"""``bcssn-sim report``: Table 1 rows and markdown from eval JSON, with the lane-keeping columns when given."""
+"""``bcssn-sim report``: Table 1 from EvalResult files, rates with intervals, overlapping rows marked,
+lane-keeping columns when given."""
 
 import json
 
 import pytest
 
 from bcssn_sim.cli import main
-from server.report import markdown, table_rows
+from model.evaluation.episodes import EpisodeMetrics
+from model.evaluation.lane_keeping import LaneKeepingResponse
+from model.evaluation.result import EvalResult, RunSettings
+from model.evaluation.table import markdown, table
+from unity_protocol.messages import CollisionType
 
 
-def _eval_result(planner: str, front: int, miles: float) -> dict:
-    per_mile = 1000.0 / miles
-    return {"planner": planner, "episodes": 30, "miles": miles, "collisions": {"front": front, "side": 1, "rear": 0,
-                                                                               "total": front + 1},
-            "collisions_per_1000_miles": {"front": front * per_mile, "side": per_mile, "rear": 0.0,
-                                          "total": (front + 1) * per_mile},
-            "latency_ms": {"p50": 2.0, "p99": 3.0}, "ade_m": 0.5, "fde_m": 1.0}
+def _result(planner: str, front: int, miles: float, episodes: int = 10) -> EvalResult:
+    """``episodes`` episodes over ``miles``, the first with ``front`` front collisions and one side one."""
+    outcomes = [EpisodeMetrics(scenario="plain", seed=i, episode_id=i, steps=100, miles=miles / episodes,
+                               collisions={CollisionType.FRONT: front if i == 0 else 0,
+                                           CollisionType.SIDE: int(i == 0), CollisionType.REAR: 0},
+                               step_latency_ms=[2.0]) for i in range(episodes)]
+    return EvalResult.build(planner, RunSettings(scenario="all", seed=0, episodes_requested=episodes), outcomes)
 
 
-def _probe(gain: float) -> dict:
-    return {"planner": "x", "offset_gain": gain, "heading_gain_per_rad": 10 * gain, "bias_m": 0.01, "samples": 150}
+def _probe(gain: float) -> LaneKeepingResponse:
+    return LaneKeepingResponse(planner="x", episodes=10, seed=0, offset_gain=gain, heading_gain_per_rad=10 * gain,
+                               bias_m=0.01, residual_rms_m=0.0, samples=150)
 
 
-def test_rows_keep_the_order_and_round_the_rates():
-    rows = table_rows([_eval_result("expert", 0, 3.0), _eval_result("bcssn", 2, 2.0)])
-    assert [r["planner"] for r in rows] == ["expert", "bcssn"]
-    assert rows[1]["collisions_per_1000_miles"] == {"front": 1000.0, "side": 500.0, "rear": 0.0, "total": 1500.0}
-    assert "lane keeping" not in markdown(rows)
+def test_rows_keep_the_order_show_intervals_and_mark_overlaps():
+    data = table([_result("expert", 0, 300.0), _result("bcssn", 2, 2.0), _result("constant-velocity", 99, 3.0)])
+    assert [r.name for r in data.rows] == ["expert", "bcssn", "constant-velocity"]
+    assert data.rows[1].collisions_per_1000_miles.front.per_1000_miles == pytest.approx(1000.0)
+    assert data.rows[0].total_overlaps_with == []  # 1 in 300 miles against 3 in 2 and 100 in 3
+    assert data.rows[1].total_overlaps_with == [] and data.rows[2].total_overlaps_with == []
+    close = table([_result("a", 2, 3.0), _result("b", 0, 3.0)])
+    assert close.rows[0].total_overlaps_with == ["b"] and close.rows[1].total_overlaps_with == ["a"]
+    text = markdown(close)
+    assert "| a | 667 [" in text and "total CI overlaps" in text and "| b |" in text
+    assert "lane keeping" not in text
 
 
 def test_lane_keeping_columns_need_one_probe_per_result():
-    results = [_eval_result("expert", 0, 3.0), _eval_result("bcssn", 2, 2.0)]
-    rows = table_rows(results, [_probe(-0.65), _probe(-0.02)])
-    text = markdown(rows)
+    results = [_result("expert", 0, 3.0), _result("bcssn", 2, 2.0)]
+    text = markdown(table(results, [_probe(-0.65), _probe(-0.02)]))
     assert "lane keeping: y per m offset" in text and "| -0.65 | -6.5 |" in text and "| -0.02 | -0.2 |" in text
     with pytest.raises(ValueError, match="one per planner"):
-        table_rows(results, [_probe(-0.65)])
+        table(results, [_probe(-0.65)])
+    with pytest.raises(ValueError, match="labels"):
+        table([results[0], results[0]])
 
 
-def test_cli_writes_markdown_and_json(tmp_path):
+def test_cli_writes_markdown_and_json_and_refuses_what_is_not_a_result(tmp_path, capsys):
     paths = []
     for name, front in (("expert", 0), ("bcssn", 3)):
         paths.append(tmp_path / f"{name}.json")
-        paths[-1].write_text(json.dumps(_eval_result(name, front, 2.5)))
+        _result(name, front, 2.5).write(paths[-1])
     probe = tmp_path / "probe.json"
-    probe.write_text(json.dumps(_probe(-0.5)))
+    _probe(-0.5).write(probe)
     out = tmp_path / "results" / "table"
     assert main(["report", *map(str, paths), "--lane-keeping", str(probe), str(probe), "--out", str(out),
                  "--note", "Ours."]) == 0
     assert out.with_suffix(".md").read_text().rstrip().endswith("Ours.")
-    assert [r["lane_keeping"]["offset_gain"] for r in json.loads(out.with_suffix(".json").read_text())] == [-0.5, -0.5]
+    rows = json.loads(out.with_suffix(".json").read_text())["rows"]
+    assert [r["lane_keeping"]["offset_gain"] for r in rows] == [-0.5, -0.5]
+    assert rows[1]["collisions_per_1000_miles"]["total"]["count"] == 4
+    broken = tmp_path / "old.json"
+    broken.write_text(json.dumps({"planner": "expert", "episodes": 3}))
+    assert main(["report", str(broken), "--out", str(out)]) == 2
+    assert "old.json is not a bcssn-sim eval result" in capsys.readouterr().err

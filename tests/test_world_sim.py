@@ -7,7 +7,8 @@ from model.planners.constant_velocity import ConstantVelocityPlanner
 from unity_protocol.codec import encode
 from unity_protocol.messages import CollisionType
 from world.loop import LOCAL_WORLD_ID, plan_action, run_local_episode
-from world.metrics import EpisodeMetrics, aggregate, miles_driven
+from model.evaluation.episodes import EpisodeMetrics, miles_driven
+from model.evaluation.result import EvalResult, RunSettings
 from world.scenarios import SCENARIOS, make_scenario, suite_schedule
 from world.sim import MockWorld
 
@@ -60,22 +61,24 @@ def test_observation_environment_is_per_scenario_and_seed():
     assert a != b and abs(a.road_grade_rad) <= 0.04
 
 
-def test_aggregate_has_exactly_the_demo_json_fields():
+def test_the_result_aggregates_episodes_in_id_order_with_intervals():
     episodes = [
-        EpisodeMetrics(scenario="plain", seed=0, episode_id=0, steps=100, miles=0.5,
-                       collisions={CollisionType.FRONT: 1, CollisionType.SIDE: 0, CollisionType.REAR: 2},
-                       step_latency_ms=[1.0, 2.0, 3.0]),
         EpisodeMetrics(scenario="cut_in", seed=1, episode_id=1, steps=50, miles=1.5,
                        collisions={CollisionType.FRONT: 0, CollisionType.SIDE: 1, CollisionType.REAR: 0},
                        step_latency_ms=[4.0]),
+        EpisodeMetrics(scenario="plain", seed=0, episode_id=0, steps=100, miles=0.5,
+                       collisions={CollisionType.FRONT: 1, CollisionType.SIDE: 0, CollisionType.REAR: 2},
+                       step_latency_ms=[1.0, 2.0, 3.0]),
     ]
-    summary = aggregate("expert", episodes).model_dump(mode="json")
-    assert set(summary) == {"planner", "episodes", "steps", "miles", "collisions", "collisions_per_1000_miles",
-                            "latency_ms"}
-    assert summary["collisions"] == {"front": 1, "side": 1, "rear": 2, "total": 4}
-    assert summary["collisions_per_1000_miles"] == {"front": 500.0, "side": 500.0, "rear": 1000.0, "total": 2000.0}
-    assert summary["latency_ms"]["p50"] == pytest.approx(2.5)
-    assert (summary["episodes"], summary["steps"], summary["miles"]) == (2, 150, 2.0)
+    result = EvalResult.build("expert", RunSettings(scenario="all", seed=0, episodes_requested=2), episodes)
+    assert [e.episode_id for e in result.episodes] == [0, 1]
+    rates = result.collisions_per_1000_miles
+    assert [(r.count, r.per_1000_miles) for r in (rates.front, rates.side, rates.rear, rates.total)] == [
+        (1, 500.0), (1, 500.0), (2, 1000.0), (4, 2000.0)]
+    assert rates.total.ci95_low < 2000.0 < rates.total.ci95_high and rates.total.miles == 2.0
+    assert result.latency_ms.p50 == pytest.approx(2.5)
+    assert (result.steps, result.miles) == (150, 2.0)
+    assert "step_latency_ms" not in result.model_dump()["episodes"][0]
 
 
 def test_suite_schedule_cycles_scenarios_with_consecutive_seeds():

@@ -31,42 +31,70 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pixel-noise", type=float, default=1.0, metavar="PX",
                         help="std of the camera detections' pixel noise (default 1.0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--worlds", type=int, default=1, metavar="T",
+                        help="worlds in this process (threads, each its own Zenoh client and world id WORLD_ID-k)")
+    parser.add_argument("--episodes-from-stdin", action="store_true",
+                        help="run the episode ids read from stdin (one per line) and write each outcome as a JSON "
+                             "line on stdout, until stdin ends: how `bcssn-sim eval` drives its world processes")
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from bridge.client import WorldClient
+    from model.evaluation.result import EvalResult, RunSettings
+    from model.evaluation.table import format_table
     from unity_protocol.messages import VehicleParams, WorldHello
     from world.camera import CameraConfig
     from world.ego import EGO_MODELS
-    from world.metrics import aggregate, format_table
     from world.recording import EpisodeRecorder
-    from world.runner import run_episodes
-    from world.scenarios import SCENARIOS, suite_schedule
+    from world.runner import collecting_report, range_source, serve_worlds, stdin_source, stdout_report, world_hellos
+    from world.scenarios import SCENARIOS
     from world.sim import MockWorld
 
     if args.scenario != "all" and args.scenario not in SCENARIOS:
         print(f"unknown scenario {args.scenario!r}; known: all, {', '.join(SCENARIOS)}", file=sys.stderr)
         return 2
+    if args.worlds < 1 or args.episodes < 1:
+        print(f"--worlds and --episodes must be >= 1 (got {args.worlds}, {args.episodes})", file=sys.stderr)
+        return 2
+    if args.record is not None and args.worlds != 1:
+        print("--record writes one zarr from one world: use --worlds 1", file=sys.stderr)
+        return 2
     logging.basicConfig(level=logging.WARNING)
     vehicle = VehicleParams()
-    hello = WorldHello(world_id=args.world_id or f"mock-{os.getpid()}", world_name="mock-world", vehicle=vehicle,
-                       perception=args.perception)
+    hello = WorldHello(world_id="unset", world_name="mock-world", vehicle=vehicle, perception=args.perception)
+    hellos = world_hellos(args.world_id or f"mock-{os.getpid()}", args.worlds, hello)
     camera = CameraConfig(pixel_noise_px=args.pixel_noise) if args.perception == "camera" else None
-    world = MockWorld(vehicle, EGO_MODELS[args.ego_model](vehicle), camera)
-    schedule = suite_schedule(args.scenario, args.episodes, args.seed)
-    with WorldClient(hello, connect=[args.connect]) as client, _writer(args.record) as writer:
-        planner = args.planner_name or client.server_info.planner
-        if writer is not None and planner != "expert":
-            log.warning("recording with planner %r; training data should come from the expert", planner)
+
+    def make_world() -> MockWorld:
+        return MockWorld(vehicle, EGO_MODELS[args.ego_model](vehicle), camera)
+
+    with _writer(args.record) as writer:
         recorder = None if writer is None else EpisodeRecorder(writer)
-        episodes = run_episodes(client, world, schedule, recorder, progress=not args.no_progress)
-    summary = aggregate(planner, episodes)
-    print(format_table(summary))
+
+        def serve(source, report) -> list | None:
+            try:
+                return serve_worlds(hellos, [args.connect], make_world, args.scenario, args.seed, source, report,
+                                    recorder)
+            except ConnectionError as exc:
+                print(exc, file=sys.stderr)
+                return None
+
+        if args.episodes_from_stdin:
+            return 0 if serve(stdin_source(), stdout_report()) is not None else 1
+        report, done, failed = collecting_report(not args.no_progress, args.episodes)
+        infos = serve(range_source(args.episodes), report)
+    if infos is None:
+        return 1
+    run_settings = RunSettings(scenario=args.scenario, seed=args.seed, episodes_requested=args.episodes,
+                               worlds=args.worlds, ego_model=args.ego_model, perception=args.perception)
+    result = EvalResult.build(args.planner_name or infos[0].planner, run_settings, done,
+                              missing_episodes=sorted(f.episode_id for f in failed))
+    print(format_table(result))
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(summary.model_dump_json(indent=2) + "\n")
-    return 0
+        result.write(args.json)
+    for failure in failed:
+        print(f"episode {failure.episode_id} failed: {failure.error}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _writer(path: Path | None) -> contextlib.AbstractContextManager:
@@ -89,19 +117,15 @@ def configure_lane_keeping(parser: argparse.ArgumentParser) -> None:
 
 
 def run_lane_keeping(args: argparse.Namespace) -> int:
-    import json
-
     from model.planners.registry import make_planner
     from world.lane_keeping import lane_keeping_response
 
     planner = make_planner(args.planner, args.checkpoint)
-    response = lane_keeping_response(planner, args.episodes, args.seed)
-    print(f"{args.planner}{'' if args.checkpoint is None else f' ({args.checkpoint})'}: plan end y = "
+    checkpoint = None if args.checkpoint is None else str(args.checkpoint)
+    response = lane_keeping_response(planner, args.episodes, args.seed, checkpoint=checkpoint)
+    print(f"{args.planner}{'' if checkpoint is None else f' ({checkpoint})'}: plan end y = "
           f"{response.offset_gain:+.3f} * offset_m {response.heading_gain_per_rad:+.2f} * heading_rad "
           f"{response.bias_m:+.3f} m (rms residual {response.residual_rms_m:.3f} m, {response.samples} plans)")
     if args.json is not None:
-        record = {"planner": args.planner, "checkpoint": None if args.checkpoint is None else str(args.checkpoint),
-                  "episodes": args.episodes, "seed": args.seed, **response.as_dict()}
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(record, indent=2) + "\n")
+        response.write(args.json)
     return 0

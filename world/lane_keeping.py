@@ -9,11 +9,10 @@ is, and in closed loop any bias then walks the ego out of its lane: the failure 
 to find (networks trained with l5kit's unweighted loss, see the README's results).
 """
 
-from dataclasses import asdict, dataclass
-
 import numpy as np
 
 from bridge.convert import road_map_from_message
+from model.evaluation.lane_keeping import LaneKeepingResponse, fit_lane_keeping
 from model.planners.base import Planner, planning_input
 from world.loop import LOCAL_WORLD_ID
 from world.recording import perturb
@@ -24,21 +23,7 @@ OFFSETS_M = (-1.0, -0.5, 0.0, 0.5, 1.0)
 HEADINGS_RAD = (-0.05, 0.0, 0.05)
 
 
-@dataclass(frozen=True)
-class LaneKeepingResponse:
-    """Least-squares fit of the plan's last lateral position (m) over ``samples`` perturbed starts."""
-
-    offset_gain: float  # m of planned lateral position per m of offset (left +)
-    heading_gain_per_rad: float  # m of planned lateral position per rad of heading error (CCW +)
-    bias_m: float
-    residual_rms_m: float
-    samples: int
-
-    def as_dict(self) -> dict[str, float | int]:
-        return asdict(self)
-
-
-def lane_keeping_response(planner: Planner, episodes: int = 10, seed: int = 0,
+def lane_keeping_response(planner: Planner, episodes: int = 10, seed: int = 0, checkpoint: str | None = None,
                           offsets_m: tuple[float, ...] = OFFSETS_M,
                           headings_rad: tuple[float, ...] = HEADINGS_RAD) -> LaneKeepingResponse:
     """Perturb the first frame of ``episodes`` episodes of the suite (seeds ``seed``..) and fit the response."""
@@ -53,11 +38,8 @@ def lane_keeping_response(planner: Planner, episodes: int = 10, seed: int = 0,
             for heading in headings_rad:
                 world.set_ego(perturb(start, offset, heading))
                 batch.append(planning_input(planner, world.scene(), road_map))
-                rows.append((offset, heading, 1.0))
+                rows.append((offset, heading))
         ends.extend(planner.plan(batch)[:, -1, 1])
-    design, y_end = np.array(rows), np.array(ends)
-    coefficients, *_ = np.linalg.lstsq(design, y_end, rcond=None)
-    residual = y_end - design @ coefficients
-    return LaneKeepingResponse(offset_gain=float(coefficients[0]), heading_gain_per_rad=float(coefficients[1]),
-                               bias_m=float(coefficients[2]), residual_rms_m=float(np.sqrt(np.mean(residual ** 2))),
-                               samples=len(y_end))
+    design = np.array(rows, dtype=np.float64).reshape(-1, 2)
+    return fit_lane_keeping(design[:, 0], design[:, 1], np.array(ends, dtype=np.float64), planner=planner.name,
+                            checkpoint=checkpoint, episodes=episodes, seed=seed)

@@ -11,10 +11,10 @@ from collections.abc import Callable
 from typing import Protocol
 
 from bridge.convert import road_map_from_message, scene_from_observation, trajectory_to_world, waypoints
+from model.evaluation.episodes import EpisodeMetrics
 from model.planners.base import Planner, planning_input
 from model.scene import RoadMap
 from unity_protocol.messages import Action, Controls, Observation
-from world.metrics import EpisodeMetrics
 from world.sim import MockWorld
 
 LOCAL_WORLD_ID = "local"

@@ -1,32 +1,165 @@
 """The mock world as a process: episodes over the scenario suite through ``bridge.WorldClient`` in
-lockstep, exactly as Unity talks to the server."""
+lockstep, exactly as Unity talks to the server; one or several worlds per process.
+
+Several worlds in one process are threads, each with its own WorldClient (its own Zenoh session and world
+id) and its own MockWorld; each blocks in ``WorldClient.step`` while the server plans, so the threads
+overlap their waits. They take episode ids from one source (an in-process range, or the eval process over
+stdin: ``model.evaluation.dispatch``) and derive each episode's scenario and seed from its id alone.
+"""
+
+import logging
+import queue
+import sys
+import threading
+from collections.abc import Callable, Iterator
 
 from tqdm import tqdm
 
 from bridge.client import WorldClient
-from unity_protocol.messages import EpisodeEnd
+from model.evaluation.dispatch import EpisodeDone, EpisodeFailed, encode_message
+from model.evaluation.episodes import EpisodeMetrics
+from unity_protocol.messages import EpisodeEnd, ServerInfo, WorldHello
 from world.loop import run_episode
-from world.metrics import EpisodeMetrics
 from world.recording import EpisodeRecorder
+from world.scenarios import episode_spec
 from world.sim import MockWorld
+
+log = logging.getLogger(__name__)
+
+
+def run_one_episode(client: WorldClient, world: MockWorld, episode_id: int, scenario: str, seed: int,
+                    recorder: EpisodeRecorder | None = None) -> EpisodeMetrics:
+    """Send the episode's map, step until done, report the episode's end. ``client`` must be connected."""
+    world.reset(scenario, seed, episode_id)
+    client.send_map(world.map_message(client.world_id))
+    metrics = run_episode(world, client.world_id, client.step, recorder)
+    client.end_episode(EpisodeEnd(world_id=client.world_id, episode_id=episode_id, scenario=scenario, seed=seed,
+                                  steps=metrics.steps, miles=metrics.miles, collisions=metrics.collisions))
+    return metrics
 
 
 def run_episodes(client: WorldClient, world: MockWorld, schedule: list[tuple[str, int]],
                  recorder: EpisodeRecorder | None = None, progress: bool = True) -> list[EpisodeMetrics]:
-    """For each (scenario, seed): send the map, step until done, report the episode's end.
-
-    ``client`` must be connected. Episode ids count from 0 in schedule order.
-    """
+    """For each (scenario, seed) of ``schedule``, episode ids counting from 0, on one world."""
     results = []
-    bar = tqdm(total=len(schedule), unit="episode", disable=not progress)
-    for episode_id, (scenario, seed) in enumerate(schedule):
-        world.reset(scenario, seed, episode_id)
-        client.send_map(world.map_message(client.world_id))
-        metrics = run_episode(world, client.world_id, client.step, recorder)
-        client.end_episode(EpisodeEnd(world_id=client.world_id, episode_id=episode_id, scenario=scenario, seed=seed,
-                                      steps=metrics.steps, miles=metrics.miles, collisions=metrics.collisions))
-        results.append(metrics)
-        bar.set_postfix(scenario=scenario, collisions=sum(metrics.collisions.values()))
-        bar.update()
-    bar.close()
+    for episode_id, (scenario, seed) in enumerate(tqdm(schedule, unit="episode", disable=not progress)):
+        results.append(run_one_episode(client, world, episode_id, scenario, seed, recorder))
     return results
+
+
+Take = Callable[[], int | None]  # the next episode id to run; None: no more
+Report = Callable[[EpisodeDone | EpisodeFailed], None]
+
+
+def serve_worlds(hellos: list[WorldHello], connect: list[str], make_world: Callable[[], MockWorld], scenario: str,
+                 seed: int, take: Take, report: Report, recorder: EpisodeRecorder | None = None) -> list[ServerInfo]:
+    """One thread per hello: connect its client, then run episodes from ``take`` until it says no more,
+    telling ``report`` how each ended. An episode that raises is reported failed and its world goes on.
+    Returns the server's answer to each world that connected; raises if none could. ``recorder`` needs a
+    single world (one zarr writer)."""
+    if recorder is not None and len(hellos) != 1:
+        raise ValueError("recording episodes as zarr needs exactly one world")
+    infos: list[ServerInfo] = []
+    refusals: list[str] = []
+
+    def world_thread(hello: WorldHello) -> None:
+        world = make_world()
+        try:
+            client = WorldClient(hello, connect=connect)
+            infos.append(client.connect())
+        except Exception as exc:  # this world cannot start; the others take its share of the episodes
+            refusals.append(f"world {hello.world_id}: {type(exc).__name__}: {exc}")
+            return
+        with client:
+            while (episode_id := take()) is not None:
+                name, episode_seed = episode_spec(scenario, seed, episode_id)
+                try:
+                    metrics = run_one_episode(client, world, episode_id, name, episode_seed, recorder)
+                except Exception as exc:  # the eval process re-runs it elsewhere or reports it missing
+                    log.warning("world %s: episode %d failed: %s", hello.world_id, episode_id, exc)
+                    report(EpisodeFailed(episode_id=episode_id, error=f"{type(exc).__name__}: {exc}"))
+                    continue
+                report(EpisodeDone(metrics=metrics))
+
+    threads = [threading.Thread(target=world_thread, args=(hello,), name=hello.world_id) for hello in hellos]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    for refusal in refusals:
+        log.error("%s", refusal)
+    if not infos:
+        raise ConnectionError(f"no world could connect to {connect}: {refusals[0] if refusals else 'no worlds'}")
+    return infos
+
+
+def range_source(episodes: int) -> Take:
+    """Ids 0 .. episodes - 1, each to the first world that asks."""
+    ids: Iterator[int] = iter(range(episodes))
+    lock = threading.Lock()
+
+    def take() -> int | None:
+        with lock:
+            return next(ids, None)
+
+    return take
+
+
+def stdin_source() -> Take:
+    """Ids the eval process writes on stdin, one per line; end of input: no more."""
+    ids: queue.Queue[int | None] = queue.Queue()
+
+    def read() -> None:
+        for line in sys.stdin:
+            if line.strip():
+                ids.put(int(line))
+        ids.put(None)
+
+    threading.Thread(target=read, name="episode-ids", daemon=True).start()
+
+    def take() -> int | None:
+        episode_id = ids.get()
+        if episode_id is None:
+            ids.put(None)  # the other worlds see the end too
+        return episode_id
+
+    return take
+
+
+def stdout_report() -> Report:
+    """Each outcome as one JSON line on stdout (the eval process reads them)."""
+    lock = threading.Lock()
+
+    def report(message: EpisodeDone | EpisodeFailed) -> None:
+        with lock:
+            sys.stdout.write(encode_message(message))
+            sys.stdout.flush()
+
+    return report
+
+
+def collecting_report(progress: bool, total: int) -> tuple[Report, list[EpisodeMetrics], list[EpisodeFailed]]:
+    """A report that keeps the outcomes in lists (and shows a progress bar)."""
+    done: list[EpisodeMetrics] = []
+    failed: list[EpisodeFailed] = []
+    lock = threading.Lock()
+    bar = tqdm(total=total, unit="episode", disable=not progress)
+
+    def report(message: EpisodeDone | EpisodeFailed) -> None:
+        with lock:
+            if isinstance(message, EpisodeDone):
+                done.append(message.metrics)
+            else:
+                failed.append(message)
+            bar.update()
+
+    return report, done, failed
+
+
+def world_hellos(base_id: str, worlds: int, hello: WorldHello) -> list[WorldHello]:
+    """One hello per world: ``base_id`` alone for one world, ``base_id-k`` for several."""
+    if worlds < 1:
+        raise ValueError(f"--worlds must be >= 1, got {worlds}")
+    ids = [base_id] if worlds == 1 else [f"{base_id}-{k}" for k in range(worlds)]
+    return [hello.model_copy(update={"world_id": world_id}) for world_id in ids]
+

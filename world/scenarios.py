@@ -194,7 +194,13 @@ def make_scenario(name: str, seed: int) -> Scenario:
     return factory(seed)
 
 
-def suite_schedule(scenario: str, episodes: int, seed: int) -> list[tuple[str, int]]:
-    """(scenario, seed) of each episode: ``all`` cycles through the suite; episode i uses seed + i."""
+def episode_spec(scenario: str, seed: int, episode_id: int) -> tuple[str, int]:
+    """(scenario, seed) of episode ``episode_id`` of a run, from the id alone: ``all`` cycles through the suite;
+    episode i uses seed + i."""
     names = list(SCENARIOS) if scenario == "all" else [scenario]
-    return [(names[i % len(names)], seed + i) for i in range(episodes)]
+    return names[episode_id % len(names)], seed + episode_id
+
+
+def suite_schedule(scenario: str, episodes: int, seed: int) -> list[tuple[str, int]]:
+    """(scenario, seed) of episodes 0 .. episodes - 1."""
+    return [episode_spec(scenario, seed, i) for i in range(episodes)]

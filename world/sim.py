@@ -9,13 +9,13 @@ the episode would hide what else the planner would have hit.
 import numpy as np
 
 from bridge.convert import agents_from_scene, ego_state_from_scene, map_message_from_road_map
+from model.evaluation.episodes import EpisodeMetrics, miles_driven
 from model.polyline import pose_at
 from model.scene import AGENT_CLASSES, RoadMap, SceneFrame
 from unity_protocol.messages import Action, CollisionEvent, CollisionType, MapMessage, Observation, VehicleParams
 from world.camera import CameraConfig, camera_frame
 from world.collisions import detect_collisions
 from world.ego import EgoModel, KinematicEgo, VehicleState, position_m, velocity_mps
-from world.metrics import EpisodeMetrics, miles_driven
 from world.scenarios import Scenario, make_scenario, town
 from world.traffic import Boxes, TrafficState, agent_boxes, initial_state, step_traffic
 

@@ -1,5 +1,6 @@
 """A trained network as a Planner: raster batch in, one forward pass, (B, 12, 3) trajectories out."""
 
+import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -62,8 +63,25 @@ class NetworkPlanner:
         return np.asarray(self._forward(rasters), dtype=np.float64)
 
 
+PLANNER_THREADS_ENV = "BCSSN_PLANNER_THREADS"
+
+
+def planner_threads() -> int | None:
+    """Intra-op threads for the network, from ``BCSSN_PLANNER_THREADS`` (``eval`` and ``demo`` set it for
+    their server: the cores the world processes leave); None: the backend's default (all cores)."""
+    value = os.environ.get(PLANNER_THREADS_ENV)
+    if value is None:
+        return None
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"{PLANNER_THREADS_ENV} must be a positive integer, got {value!r}")
+    return int(value)
+
+
 def _torch_forward(model: "nn.Module") -> Forward:
     import torch
+
+    if (threads := planner_threads()) is not None:
+        torch.set_num_threads(threads)
 
     # Channels-last weights: measurably faster convs on CPU (bench/bench_models.py), and the NHWC
     # rasters become channels-last NCHW tensors by a permute, without a copy.
@@ -85,7 +103,10 @@ def _onnxruntime_forward(model: "nn.Module", name: str) -> Forward:
 
     with tempfile.TemporaryDirectory() as directory:
         path = export_onnx(model, Path(directory) / f"{name}.onnx", {"network": name})
-        session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        options = onnxruntime.SessionOptions()
+        if (threads := planner_threads()) is not None:
+            options.intra_op_num_threads = threads
+        session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
     def forward(rasters: np.ndarray) -> np.ndarray:
         images = np.ascontiguousarray(rasters.transpose(0, 3, 1, 2))  # NHWC -> NCHW

@@ -1,0 +1,39 @@
+"""What one closed-loop episode produced, as the world measured it."""
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from unity_protocol.messages import CollisionType
+
+METRES_PER_MILE = 1609.344
+
+
+def no_collisions() -> dict[CollisionType, int]:
+    return {t: 0 for t in CollisionType}
+
+
+class EpisodeOutcome(BaseModel):
+    """Episode ``episode_id`` of a run: its scenario and seed (a function of the id alone), its length and
+    miles, and the agents it hit by type (each agent counted once, by l5kit's rule)."""
+
+    scenario: str
+    seed: int
+    episode_id: int = Field(ge=0)
+    steps: int = Field(ge=0)
+    miles: float = Field(ge=0)
+    collisions: dict[CollisionType, int] = Field(default_factory=no_collisions)
+
+
+class EpisodeMetrics(EpisodeOutcome):
+    """The outcome and the world's round trip of each step (ms), which only the latency summary reads."""
+
+    step_latency_ms: list[float] = Field(default_factory=list)
+
+    def outcome(self) -> EpisodeOutcome:
+        return EpisodeOutcome(**self.model_dump(exclude={"step_latency_ms"}))
+
+
+def miles_driven(path_xy_m: np.ndarray) -> float:
+    """Length of a (K, 2) world-frame path in miles (sum of segment lengths)."""
+    path = np.asarray(path_xy_m, dtype=np.float64).reshape(-1, 2)
+    return float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)) / METRES_PER_MILE)

@@ -1,0 +1,112 @@
+"""The one typed result of an evaluation: ``bcssn-sim eval`` (and ``demo``, ``world``) write it,
+``bcssn-sim report`` reads it. Episodes are listed in episode order with their outcomes, so two runs
+can be compared episode by episode; the aggregate is computed from them, never typed in."""
+
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, Field
+
+from model.evaluation.displacement import DisplacementSummary
+from model.evaluation.episodes import EpisodeMetrics, EpisodeOutcome
+from model.evaluation.files import write_atomic
+from model.evaluation.intervals import RatePer1000Miles
+from unity_protocol.messages import CollisionType
+
+RESULT_FORMAT = "bcssn-sim-eval/1"
+
+
+class CollisionRates(BaseModel):
+    """Collisions per 1000 miles by l5kit's type, and all together, each with its count and interval."""
+
+    front: RatePer1000Miles
+    side: RatePer1000Miles
+    rear: RatePer1000Miles
+    total: RatePer1000Miles
+
+    @classmethod
+    def of(cls, episodes: list[EpisodeOutcome]) -> "CollisionRates":
+        miles = sum(e.miles for e in episodes)
+        counts = {t: sum(e.collisions.get(t, 0) for e in episodes) for t in CollisionType}
+        return cls(**{t.value: RatePer1000Miles.of(counts[t], miles) for t in CollisionType},
+                   total=RatePer1000Miles.of(sum(counts.values()), miles))
+
+
+class LatencySummary(BaseModel):
+    """World-measured round trip of a step (observation out, action in), ms."""
+
+    p50: float
+    p99: float
+
+    @classmethod
+    def of(cls, latencies_ms: list[float]) -> "LatencySummary":
+        if not latencies_ms:
+            return cls(p50=0.0, p99=0.0)
+        p50, p99 = np.percentile(np.asarray(latencies_ms), [50, 99])
+        return cls(p50=float(p50), p99=float(p99))
+
+
+class Batching(BaseModel):
+    """How the server batched the planner: calls, and worlds per call on average."""
+
+    batches: int = Field(ge=0)
+    mean_batch_size: float = Field(ge=0)
+
+
+class RunSettings(BaseModel):
+    """How the run was made. Episode i has scenario ``suite[i % len(suite)]`` (or ``scenario``) and seed
+    ``seed + i``, whatever the number of worlds or processes."""
+
+    scenario: str
+    seed: int
+    episodes_requested: int | None = None
+    miles_target: float | None = None
+    worlds: int = Field(1, ge=1)
+    world_processes: int = Field(1, ge=1)
+    ego_model: str = "kinematic"
+    perception: str = "privileged"
+
+
+class EvalResult(BaseModel):
+    format: Literal["bcssn-sim-eval/1"] = RESULT_FORMAT
+    planner: str
+    label: str | None = Field(None, description="row name in a report (default: the planner)")
+    checkpoint: str | None = None
+    run: RunSettings
+    episodes: list[EpisodeOutcome]
+    rerun_episodes: list[int] = Field(default_factory=list,
+                                      description="episodes started again after the world process running them died")
+    missing_episodes: list[int] = Field(default_factory=list, description="episodes that no world could finish")
+    episodes_beyond_target: int = Field(0, ge=0, description="finished after the mileage target was met: not counted")
+    steps: int = Field(ge=0)
+    miles: float = Field(ge=0)
+    collisions_per_1000_miles: CollisionRates
+    latency_ms: LatencySummary
+    batching: Batching | None = None
+    displacement: DisplacementSummary | None = None
+    wall_s: float | None = None
+
+    @classmethod
+    def build(cls, planner: str, run: RunSettings, episodes: list[EpisodeMetrics], **fields) -> "EvalResult":
+        """The aggregate of ``episodes`` (any order; stored in episode order)."""
+        ordered = sorted(episodes, key=lambda e: e.episode_id)
+        return cls(planner=planner, run=run, episodes=[e.outcome() for e in ordered],
+                   steps=sum(e.steps for e in ordered), miles=sum(e.miles for e in ordered),
+                   collisions_per_1000_miles=CollisionRates.of(ordered),
+                   latency_ms=LatencySummary.of([ms for e in ordered for ms in e.step_latency_ms]), **fields)
+
+    @property
+    def name(self) -> str:
+        return self.label or self.planner
+
+    @property
+    def steps_per_s(self) -> float | None:
+        return self.steps / self.wall_s if self.wall_s else None
+
+    def write(self, path: Path) -> None:
+        write_atomic(path, self.model_dump_json(indent=2) + "\n")
+
+    @classmethod
+    def read(cls, path: Path) -> "EvalResult":
+        return cls.model_validate_json(path.read_text())

@@ -1,0 +1,115 @@
+"""Tables from evaluation results: the console table of one run, and the paper's Table 1 over several
+(``bcssn-sim report``), where every rate shows its interval and rows whose total intervals overlap are
+marked: a difference inside overlapping intervals is not a ranking."""
+
+from pydantic import BaseModel
+
+from model.evaluation.files import write_atomic
+from model.evaluation.intervals import RatePer1000Miles
+from model.evaluation.lane_keeping import LaneKeepingResponse
+from model.evaluation.result import CollisionRates, EvalResult
+
+COLUMNS = ("front", "side", "rear", "total")
+
+
+def format_table(result: EvalResult) -> str:
+    """Plain text: per type the count, the miles, the rate per 1000 miles and its 95 % interval."""
+    run, rates = result.run, result.collisions_per_1000_miles
+    speed = "" if result.steps_per_s is None else f", {result.steps_per_s:.1f} steps/s"
+    lines = [
+        f"planner {result.name}: {len(result.episodes)} episodes, {result.steps} steps, {result.miles:.3f} miles "
+        f"({run.worlds} worlds in {run.world_processes} processes{speed}), step latency p50 "
+        f"{result.latency_ms.p50:.1f} ms, p99 {result.latency_ms.p99:.1f} ms",
+        f"{'collisions':<12}{'count':>7}{'miles':>10}{'per 1000 mi':>13}{'95% interval (Garwood)':>26}",
+    ]
+    for column in COLUMNS:
+        rate: RatePer1000Miles = getattr(rates, column)
+        interval = "-" if rate.ci95_low is None else f"[{rate.ci95_low:.1f}, {rate.ci95_high:.1f}]"
+        per_1000 = "-" if rate.per_1000_miles is None else f"{rate.per_1000_miles:.1f}"
+        lines.append(f"{column:<12}{rate.count:>7}{rate.miles:>10.3f}{per_1000:>13}{interval:>26}")
+    if result.missing_episodes:
+        lines.append(f"MISSING episodes (no world finished them): {result.missing_episodes}")
+    if result.rerun_episodes:
+        lines.append(f"re-run after a world process died: episodes {result.rerun_episodes}")
+    return "\n".join(lines)
+
+
+class TableRow(BaseModel):
+    name: str
+    planner: str
+    checkpoint: str | None
+    episodes: int
+    steps: int
+    miles: float
+    collisions_per_1000_miles: CollisionRates
+    ade_m: float | None
+    fde_m: float | None
+    latency_ms_p50: float
+    lane_keeping: LaneKeepingResponse | None = None
+    total_overlaps_with: list[str]
+
+
+class Table(BaseModel):
+    rows: list[TableRow]
+    note: str = ""
+
+    def write(self, path_without_suffix) -> str:
+        """Writes PATH.md and PATH.json; returns the markdown."""
+        text = markdown(self)
+        write_atomic(path_without_suffix.with_suffix(".md"), text)
+        write_atomic(path_without_suffix.with_suffix(".json"), self.model_dump_json(indent=2) + "\n")
+        return text
+
+
+def table(results: list[EvalResult], lane_keeping: list[LaneKeepingResponse] | None = None, note: str = "") -> Table:
+    """One row per result, in the given order; ``lane_keeping``: one probe per result."""
+    if lane_keeping is not None and len(lane_keeping) != len(results):
+        raise ValueError(f"{len(lane_keeping)} lane-keeping files for {len(results)} eval results: give one per planner")
+    names = [r.name for r in results]
+    if len(set(names)) != len(names):
+        raise ValueError(f"two results share a row name in {names}: give them labels (eval --label)")
+    probes = lane_keeping or [None] * len(results)
+    rows = []
+    for result, probe in zip(results, probes):
+        total = result.collisions_per_1000_miles.total
+        overlapping = [other.name for other in results if other is not result
+                       and total.overlaps(other.collisions_per_1000_miles.total)]
+        displacement = result.displacement
+        rows.append(TableRow(
+            name=result.name, planner=result.planner, checkpoint=result.checkpoint, episodes=len(result.episodes),
+            steps=result.steps, miles=result.miles, collisions_per_1000_miles=result.collisions_per_1000_miles,
+            ade_m=None if displacement is None else displacement.ade_m,
+            fde_m=None if displacement is None else displacement.fde_m,
+            latency_ms_p50=result.latency_ms.p50, lane_keeping=probe, total_overlaps_with=overlapping))
+    return Table(rows=rows, note=note)
+
+
+def markdown(data: Table) -> str:
+    probed = any(row.lane_keeping is not None for row in data.rows)
+    head = ["planner", *(f"{c} /1000 mi [95% CI]" for c in COLUMNS), "collisions f/s/r", "miles", "episodes",
+            "ADE m", "FDE m", "step p50 ms", "total CI overlaps"]
+    if probed:
+        head += ["lane keeping: y per m offset", "y per rad heading"]
+    lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 2) + "---|"]
+    for row in data.rows:
+        rates = row.collisions_per_1000_miles
+        cells = [row.name, *(_rate_cell(getattr(rates, c)) for c in COLUMNS),
+                 f"{rates.front.count}/{rates.side.count}/{rates.rear.count}", f"{row.miles:.2f}", str(row.episodes),
+                 _optional(row.ade_m), _optional(row.fde_m), f"{row.latency_ms_p50:.1f}",
+                 ", ".join(row.total_overlaps_with) or "none (ranked)"]
+        if probed:
+            probe = row.lane_keeping
+            cells += ["-", "-"] if probe is None else [f"{probe.offset_gain:+.2f}", f"{probe.heading_gain_per_rad:+.1f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    text = "\n".join(lines) + "\n"
+    return text + (f"\n{data.note}\n" if data.note else "")
+
+
+def _rate_cell(rate: RatePer1000Miles) -> str:
+    if rate.per_1000_miles is None:
+        return "-"
+    return f"{rate.per_1000_miles:.0f} [{rate.ci95_low:.0f}, {rate.ci95_high:.0f}]"
+
+
+def _optional(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
