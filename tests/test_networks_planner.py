@@ -8,7 +8,7 @@ import torch
 
 from model.networks import create_network
 from model.planners.base import Planner, PlanningInput
-from model.planners.learned import NetworkPlanner, default_checkpoint_path
+from model.planners.learned import NetworkPlanner, default_checkpoint_path, onnx_cache_path
 from model.scene import EMPTY_MAP, SceneFrame
 from model.training.checkpoint import load_checkpoint, save_checkpoint
 
@@ -17,6 +17,14 @@ def scene() -> SceneFrame:
     return SceneFrame(
         ego_xy_m=np.zeros(2), ego_yaw_rad=0.0, ego_extent_m=np.array([4.5, 1.9]), ego_velocity_mps=np.array([5.0, 0.0])
     )
+
+
+@pytest.fixture(scope="module", autouse=True)
+def onnx_cache(tmp_path_factory: pytest.TempPathFactory):
+    """One ONNX export cache for the module (an export takes up to a minute on a loaded 2-core machine)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("BCSSN_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
+        yield
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +51,19 @@ def test_plans_a_batch_like_the_network(checkpoint: Path, backend: str) -> None:
         expected = reference(torch.from_numpy(rasters).permute(0, 3, 1, 2).contiguous()).numpy()
     np.testing.assert_allclose(plans, expected, atol=1e-4)
     assert planner.plan([]).shape == (0, 12, 3)
+
+
+def test_onnxruntime_is_the_cpu_default_and_its_export_is_cached(checkpoint: Path) -> None:
+    cached = onnx_cache_path(checkpoint)
+    first = NetworkPlanner(checkpoint)
+    assert first.backend == "onnxruntime" and cached.is_file()
+    stamp = cached.stat().st_mtime_ns
+    rasters = np.random.default_rng(1).random((3, 224, 224, 5), dtype=np.float32)
+    batch = [PlanningInput(scene(), EMPTY_MAP, raster) for raster in rasters]
+    again = NetworkPlanner(checkpoint)
+    assert cached.stat().st_mtime_ns == stamp  # read, not exported again
+    np.testing.assert_allclose(again.plan(batch), NetworkPlanner(checkpoint, backend="torch").plan(batch), atol=1e-4)
+    assert NetworkPlanner(checkpoint, backend="torch").backend == "torch"
 
 
 def test_rejects_missing_or_misshapen_rasters(checkpoint: Path) -> None:

@@ -29,17 +29,19 @@ class NetworkPlanner:
     """Plans with a checkpoint written by ``bcssn-sim train`` (safetensors + JSON config).
 
     ``name`` is the checkpoint's network name (e.g. "bcssn", "resnet50"). The network is put in its
-    inference form (BN folded, RepVGG fused) once, at load. ``backend``: "torch" on ``device`` (a
-    torch device string), or "onnxruntime" (CPU only; exports the network at load, a few seconds,
-    and halves BCSSN's batch-1 CPU latency: see bench/bench_models.py).
+    inference form (BN folded, RepVGG fused) once, at load. ``backend``: "onnxruntime" (the default on the
+    CPU: it exports the network at load, a few seconds, and runs BCSSN 2.0x faster than torch channels-last
+    at batch 1 to 4 and 1.35x at batch 16 on one thread, bench/bench_eval.py), or "torch" on ``device`` (a
+    torch device string; the default for any other device).
     """
 
     needs_raster = True
 
-    def __init__(self, checkpoint: Path | str | None = None, device: str = "cpu", backend: Backend = "torch") -> None:
+    def __init__(self, checkpoint: Path | str | None = None, device: str = "cpu", backend: Backend | None = None) -> None:
         from model.networks import prepare_for_inference
         from model.training.checkpoint import config_path, load_checkpoint
 
+        backend = backend or ("onnxruntime" if device == "cpu" else "torch")
         path = Path(checkpoint) if checkpoint is not None else default_checkpoint_path()
         if not path.is_file() or not config_path(path).is_file():
             raise FileNotFoundError(
@@ -50,7 +52,7 @@ class NetworkPlanner:
             raise ValueError("backend 'onnxruntime' runs on the CPU only; use backend 'torch' for other devices")
         model, info = load_checkpoint(path, device)
         model = prepare_for_inference(model)
-        self._forward = _onnxruntime_forward(model, info.network) if backend == "onnxruntime" else _torch_forward(model)
+        self._forward = _onnxruntime_forward(model, info.network, path) if backend == "onnxruntime" else _torch_forward(model)
         self.name = info.network
         self.checkpoint = path
         self.backend = backend
@@ -96,17 +98,36 @@ def _torch_forward(model: "nn.Module") -> Forward:
     return forward
 
 
-def _onnxruntime_forward(model: "nn.Module", name: str) -> Forward:
+def onnx_cache_path(checkpoint: Path) -> Path:
+    """Where the ONNX export of ``checkpoint`` is kept: ``$BCSSN_CACHE_DIR`` (default ~/.cache/bcssn-sim)
+    /onnx/<sha256 of the weights, the config and the torch version>.onnx. Exporting takes seconds to a
+    minute; every later load of the same checkpoint reads the file."""
+    import hashlib
+
+    import torch
+    from model.training.checkpoint import config_path
+
+    digest = hashlib.sha256(torch.__version__.encode())
+    for part in (checkpoint, config_path(checkpoint)):
+        digest.update(part.read_bytes())
+    root = Path(os.environ.get("BCSSN_CACHE_DIR", Path.home() / ".cache" / "bcssn-sim"))
+    return root / "onnx" / f"{digest.hexdigest()[:32]}.onnx"
+
+
+def _onnxruntime_forward(model: "nn.Module", name: str, checkpoint: Path) -> Forward:
     import onnxruntime
 
     from model.training.export import INPUT_NAME, OUTPUT_NAME, export_onnx
 
-    with tempfile.TemporaryDirectory() as directory:
-        path = export_onnx(model, Path(directory) / f"{name}.onnx", {"network": name})
-        options = onnxruntime.SessionOptions()
-        if (threads := planner_threads()) is not None:
-            options.intra_op_num_threads = threads
-        session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    path = onnx_cache_path(checkpoint)
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=path.parent) as directory:  # renamed whole: no reader sees half a file
+            os.replace(export_onnx(model, Path(directory) / f"{name}.onnx", {"network": name}), path)
+    options = onnxruntime.SessionOptions()
+    if (threads := planner_threads()) is not None:
+        options.intra_op_num_threads = threads
+    session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
     def forward(rasters: np.ndarray) -> np.ndarray:
         images = np.ascontiguousarray(rasters.transpose(0, 3, 1, 2))  # NHWC -> NCHW

@@ -1,0 +1,91 @@
+"""cProfile over a real closed-loop evaluation: the server (its planning loop thread) and the mock worlds
+(one thread each, real WorldClients over Zenoh on loopback), in one process so that one script holds
+both profiles. Prints the top functions of each side by own time and by cumulative time.
+
+    python bench/profile_eval.py --planner bcssn --worlds 4 --episodes 8 --top 25
+"""
+
+import argparse
+import cProfile
+import io
+import pstats
+import sys
+import threading
+import time
+from collections.abc import Callable
+
+from model.planners.registry import make_planner
+from server.closed_loop import free_endpoint
+from server.server import Server
+from server.settings import ServerSettings
+from unity_protocol.messages import WorldHello
+from world.runner import collecting_report, range_source, serve_worlds, world_hellos
+from world.sim import MockWorld
+from world.ego import DynamicEgo
+
+
+def profiled(target: Callable[[], None], sink: list[cProfile.Profile]) -> Callable[[], None]:
+    def run() -> None:
+        profile = cProfile.Profile()
+        sink.append(profile)
+        profile.enable()
+        try:
+            target()
+        finally:
+            profile.disable()
+
+    return run
+
+
+def profiled_source(take: Callable[[], int | None], sink: list[cProfile.Profile]) -> Callable[[], int | None]:
+    """Each world thread starts its own profiler the first time it asks for an episode."""
+    local = threading.local()
+
+    def wrapped() -> int | None:
+        if not hasattr(local, "profile"):
+            local.profile = cProfile.Profile()
+            sink.append(local.profile)
+            local.profile.enable()
+        episode = take()
+        if episode is None:
+            local.profile.disable()
+        return episode
+
+    return wrapped
+
+
+def top(profiles: list[cProfile.Profile], sort: str, count: int) -> str:
+    out = io.StringIO()
+    pstats.Stats(*profiles, stream=out).strip_dirs().sort_stats(sort).print_stats(count)
+    return out.getvalue()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--planner", default="bcssn")
+    parser.add_argument("--worlds", type=int, default=4)
+    parser.add_argument("--episodes", type=int, default=8)
+    parser.add_argument("--top", type=int, default=25)
+    args = parser.parse_args()
+    endpoint = free_endpoint()
+    server_profiles: list[cProfile.Profile] = []
+    world_profiles: list[cProfile.Profile] = []
+    server = Server(ServerSettings(listen=[endpoint], planner=args.planner), make_planner(args.planner))
+    server._loop = profiled(server._loop, server_profiles)  # the loop thread is the whole server side
+    hellos = world_hellos("profile", args.worlds, WorldHello(world_id="unset"))
+    report, done, _ = collecting_report(False, args.episodes)
+    with server:
+        started = time.perf_counter()
+        serve_worlds(hellos, [endpoint], lambda: MockWorld(ego_model=DynamicEgo(WorldHello(world_id="x").vehicle)),
+                     "all", 0, profiled_source(range_source(args.episodes), world_profiles), report)
+        wall_s = time.perf_counter() - started
+    steps = sum(m.steps for m in done)
+    print(f"{args.planner}: {steps} steps in {wall_s:.1f} s ({steps / wall_s:.1f} steps/s), {args.worlds} worlds")
+    for side, profiles in (("server loop", server_profiles), ("worlds", world_profiles)):
+        print(f"===== {side}: by own time\n{top(profiles, 'tottime', args.top)}")
+        print(f"===== {side}: by cumulative time\n{top(profiles, 'cumulative', args.top)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
