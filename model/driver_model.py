@@ -3,7 +3,8 @@ expert planner: a driver's parameters, its acceleration against a leader, and th
 along and across a lane. Units are in the names (m, s, m/s, m/s^2, rad).
 """
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -26,8 +27,27 @@ class DriverParams:
     reaction_time_s: float = 0.0
 
 
+@dataclass(frozen=True)
+class DriverArrays:
+    """The DriverParams of N drivers, field for field as (N,) arrays: IDM for a whole traffic at once."""
+
+    desired_speed_mps: np.ndarray
+    max_accel_mps2: np.ndarray
+    comfort_decel_mps2: np.ndarray
+    time_headway_s: np.ndarray
+    min_gap_m: np.ndarray
+    max_decel_mps2: np.ndarray
+    attention_ttc_s: np.ndarray
+    reaction_time_s: np.ndarray
+
+    @classmethod
+    def stack(cls, drivers: Sequence[DriverParams]) -> "DriverArrays":
+        return cls(**{f.name: np.array([getattr(d, f.name) for d in drivers], dtype=np.float64).reshape(-1)
+                      for f in fields(DriverParams)})
+
+
 def idm_acceleration(speed_mps: np.ndarray, desired_speed_mps: np.ndarray, gap_m: np.ndarray,
-                     closing_speed_mps: np.ndarray, params: DriverParams) -> np.ndarray:
+                     closing_speed_mps: np.ndarray, params: DriverParams | DriverArrays) -> np.ndarray:
     """IDM: a [1 - (v / v0)^4 - (s* / gap)^2], s* = s0 + v T + v dv / (2 sqrt(a b)); gap inf = free road.
 
     Not clipped: callers clip to the vehicle's limits. A gap <= 0 (overlap) demands full braking.

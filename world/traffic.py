@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from model.driver_model import DriverParams, box_half_extents, idm_acceleration
+from model.driver_model import DriverArrays, DriverParams, box_half_extents, idm_acceleration
 from model.polyline import Path, pose_at, project
 
 # How far two paths' users may be apart sideways, beyond touching, and still count as in one lane.
@@ -90,117 +90,149 @@ def initial_state(specs: tuple[AgentSpec, ...]) -> TrafficState:
     )
 
 
-def _projections(paths: list[Path], xy_m: np.ndarray) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Arc length, lateral offset and path yaw of every point on each distinct path (keyed by id(path)):
-    agents in one lane share its path, so each lane is projected on once per step."""
-    out = {}
-    for path in paths:
-        if id(path) not in out:
-            along_s, across_d = project(path, xy_m)
-            out[id(path)] = (along_s, across_d, pose_at(path, along_s)[1])
-    return out
+@dataclass(frozen=True)
+class _AgentTable:
+    """What ``step_traffic`` needs of the agents' specs, as (N,) arrays, built once per scenario."""
+
+    paths: tuple[Path, ...]  # the distinct paths
+    path_index: np.ndarray  # (N,) index into paths
+    length_m: np.ndarray
+    width_m: np.ndarray
+    extent_m: np.ndarray  # (N, 2)
+    drivers: DriverArrays
+    brake_at_s: np.ndarray  # NaN: no hard brake
+    brake_decel_mps2: np.ndarray
+    brake_hold_s: np.ndarray
+    change_offset_m: np.ndarray  # 0 and NaN trigger: no lane change
+    change_duration_s: np.ndarray
+    change_trigger_ahead_m: np.ndarray
+
+    @classmethod
+    def of(cls, specs: tuple[AgentSpec, ...]) -> "_AgentTable":
+        paths, index = [], []
+        for spec in specs:
+            if not any(spec.path is p for p in paths):
+                paths.append(spec.path)
+            index.append(next(k for k, p in enumerate(paths) if p is spec.path))
+        nan = float("nan")
+        brake = [(b.at_s, b.decel_mps2, b.hold_s) if (b := s.hard_brake) else (nan, 0.0, 0.0) for s in specs]
+        change = [(c.offset_m, c.duration_s, c.trigger_ahead_m) if (c := s.lane_change) else (0.0, 1.0, nan)
+                  for s in specs]
+        columns = np.array(brake, dtype=np.float64).reshape(-1, 3).T, np.array(change, dtype=np.float64).reshape(-1, 3).T
+        return cls(paths=tuple(paths), path_index=np.array(index, dtype=np.int64),
+                   length_m=np.array([s.length_m for s in specs], dtype=np.float64),
+                   width_m=np.array([s.width_m for s in specs], dtype=np.float64),
+                   extent_m=np.array([[s.length_m, s.width_m] for s in specs], dtype=np.float64).reshape(-1, 2),
+                   drivers=DriverArrays.stack([s.driver for s in specs]),
+                   brake_at_s=columns[0][0], brake_decel_mps2=columns[0][1], brake_hold_s=columns[0][2],
+                   change_offset_m=columns[1][0], change_duration_s=columns[1][1],
+                   change_trigger_ahead_m=columns[1][2])
 
 
-def leader_gap(s_m: float, d_m: float, length_m: float, width_m: float, along_s_m: np.ndarray,
-               across_d_m: np.ndarray, path_yaw_rad: np.ndarray, others: Boxes,
-               candidates: np.ndarray) -> tuple[float, float]:
-    """Bumper-to-bumper gap (m, inf if none) to the nearest of ``others[candidates]`` ahead in this lane,
-    and its speed along the path. ``along_s_m`` etc. are the others' projections on the lane's path."""
-    half_along, half_across = box_half_extents(others.yaw_rad - path_yaw_rad, others.extent_m)
-    in_lane = np.abs(across_d_m - d_m) < 0.5 * width_m + half_across + LANE_MATCH_MARGIN_M
-    ahead = candidates & in_lane & (along_s_m > s_m)
-    if not ahead.any():
-        return float("inf"), 0.0
-    gaps = along_s_m - s_m - 0.5 * length_m - half_along
-    i = int(np.argmin(np.where(ahead, gaps, np.inf)))
-    speed_along = others.velocity_mps[i] @ np.array([np.cos(path_yaw_rad[i]), np.sin(path_yaw_rad[i])])
-    return float(gaps[i]), float(speed_along)
+_TABLES: dict[int, tuple[tuple[AgentSpec, ...], _AgentTable]] = {}
+_TABLES_KEPT = 512  # more than the worlds of one process
+
+
+def _table(specs: tuple[AgentSpec, ...]) -> _AgentTable:
+    """The specs' table, cached by identity (a scenario's specs tuple lives as long as its episode)."""
+    entry = _TABLES.get(id(specs))
+    if entry is None or entry[0] is not specs:
+        if len(_TABLES) >= _TABLES_KEPT:
+            _TABLES.pop(next(iter(_TABLES)))
+        entry = (specs, _AgentTable.of(specs))
+        _TABLES[id(specs)] = entry
+    return entry[1]
 
 
 def agent_boxes(specs: tuple[AgentSpec, ...], state: TrafficState, sim_time_s: float) -> Boxes:
     """World-frame boxes of the agents; heading and velocity include the lateral motion of a lane change."""
+    table = _table(specs)
     n = len(specs)
     xy, path_yaw = np.zeros((n, 2)), np.zeros(n)
-    for path_id in {id(spec.path) for spec in specs}:
-        rows = np.array([i for i, spec in enumerate(specs) if id(spec.path) == path_id])
-        xy[rows], path_yaw[rows] = pose_at(specs[rows[0]].path, state.s_m[rows], state.d_m[rows])
-    lateral_mps = np.array([_lane_change_rate(spec.lane_change, state.lane_change_start_s[i], sim_time_s)
-                            for i, spec in enumerate(specs)])
+    for k, path in enumerate(table.paths):
+        rows = np.flatnonzero(table.path_index == k)
+        xy[rows], path_yaw[rows] = pose_at(path, state.s_m[rows], state.d_m[rows])
+    lateral_mps = _lane_change_rate(table, state.lane_change_start_s, sim_time_s)
     heading = np.stack([np.cos(path_yaw), np.sin(path_yaw)], axis=1)
     normal = np.stack([-heading[:, 1], heading[:, 0]], axis=1)
     return Boxes(xy_m=xy, yaw_rad=path_yaw + np.arctan2(lateral_mps, np.maximum(state.speed_mps, 1.0)),
-                 extent_m=np.array([[s.length_m, s.width_m] for s in specs]).reshape(n, 2),
+                 extent_m=table.extent_m,
                  velocity_mps=state.speed_mps[:, None] * heading + lateral_mps[:, None] * normal)
 
 
-def _braking(brake: HardBrake, stopped_at_s: float, sim_time_s: float) -> bool:
-    """From its start until ``hold_s`` after the car came to a stop."""
-    return sim_time_s >= brake.at_s and (np.isnan(stopped_at_s) or sim_time_s < stopped_at_s + brake.hold_s)
+def _lane_change_offset(table: _AgentTable, start_s: np.ndarray, sim_time_s: float) -> np.ndarray:
+    """(N,) lateral offsets (m) along a smoothstep from 0 to ``offset_m`` over each lane change's duration."""
+    u = np.clip((sim_time_s - start_s) / table.change_duration_s, 0.0, 1.0)
+    return np.where(np.isnan(start_s), 0.0, table.change_offset_m * u * u * (3.0 - 2.0 * u))
 
 
-def _lane_change_offset(lane_change: LaneChange | None, start_s: float, sim_time_s: float) -> float:
-    """Lateral offset (m) along a smoothstep from 0 to ``offset_m`` over the lane change's duration."""
-    if lane_change is None or np.isnan(start_s):
-        return 0.0
-    u = min(max((sim_time_s - start_s) / lane_change.duration_s, 0.0), 1.0)
-    return lane_change.offset_m * u * u * (3.0 - 2.0 * u)
+def _lane_change_rate(table: _AgentTable, start_s: np.ndarray, sim_time_s: float) -> np.ndarray:
+    """(N,) d(offset)/dt of the smoothstep lane changes, m/s."""
+    u = (sim_time_s - start_s) / table.change_duration_s
+    rate = 6.0 * u * (1.0 - u) * table.change_offset_m / table.change_duration_s
+    return np.where(np.isnan(start_s) | (u < 0.0) | (u > 1.0), 0.0, rate)
 
 
-def _lane_change_rate(lane_change: LaneChange | None, start_s: float, sim_time_s: float) -> float:
-    """d(offset)/dt of the smoothstep lane change, m/s."""
-    if lane_change is None or np.isnan(start_s):
-        return 0.0
-    u = (sim_time_s - start_s) / lane_change.duration_s
-    return 6.0 * u * (1.0 - u) * lane_change.offset_m / lane_change.duration_s if 0.0 <= u <= 1.0 else 0.0
+def _leaders(table: _AgentTable, state: TrafficState, everyone: Boxes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per agent: bumper-to-bumper gap (m, inf if none) to the nearest vehicle ahead in its lane within
+    LEADER_SEARCH_RADIUS_M (agents and the ego, never itself), that vehicle's speed along the agent's path,
+    and the ego's arc length on the agent's path."""
+    n = len(table.path_index)
+    along, across, path_yaw = (np.stack(parts)[table.path_index] for parts in zip(*(
+        _projection(path, everyone.xy_m) for path in table.paths)))  # each (N, N + 1): agent's path, every box
+    half_along, half_across = box_half_extents(everyone.yaw_rad[None, :] - path_yaw, everyone.extent_m[None, :, :])
+    distance = np.linalg.norm(everyone.xy_m[None, :, :] - everyone.xy_m[:n, None, :], axis=-1)
+    candidates = distance < LEADER_SEARCH_RADIUS_M
+    candidates[np.arange(n), np.arange(n)] = False
+    in_lane = np.abs(across - state.d_m[:, None]) < (0.5 * table.width_m[:, None] + half_across + LANE_MATCH_MARGIN_M)
+    ahead = candidates & in_lane & (along > state.s_m[:, None])
+    gaps = np.where(ahead, along - state.s_m[:, None] - 0.5 * table.length_m[:, None] - half_along, np.inf)
+    leader = np.argmin(gaps, axis=1)
+    rows = np.arange(n)
+    yaw = path_yaw[rows, leader]
+    speed_along = everyone.velocity_mps[leader, 0] * np.cos(yaw) + everyone.velocity_mps[leader, 1] * np.sin(yaw)
+    found = ahead.any(axis=1)
+    return np.where(found, gaps[rows, leader], np.inf), np.where(found, speed_along, 0.0), along[:, n]
 
 
-def _perceived_leader(driver: DriverParams, noticed_at_s: float, speed_mps: float, gap_m: float,
-                      leader_speed_mps: float, sim_time_s: float) -> tuple[float, float]:
-    """When the driver started paying attention (NaN: still distracted) and the gap it acts on."""
-    closing = speed_mps - leader_speed_mps
-    ttc = gap_m / closing if closing > _EPS else float("inf")
-    if np.isnan(noticed_at_s) and ttc < driver.attention_ttc_s:
-        noticed_at_s = sim_time_s
-    acting = not np.isnan(noticed_at_s) and sim_time_s - noticed_at_s >= driver.reaction_time_s
-    return noticed_at_s, gap_m if acting else float("inf")
+def _projection(path: Path, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    along_s, across_d = project(path, xy_m)
+    return along_s, across_d, pose_at(path, along_s)[1]
 
 
 def step_traffic(specs: tuple[AgentSpec, ...], state: TrafficState, ego: Boxes, sim_time_s: float,
                  dt_s: float) -> TrafficState:
-    """Advance every agent by ``dt_s``: scripted events, IDM against the leader (agents and ego), integration."""
+    """Advance every agent by ``dt_s``: scripted events, IDM against the leader (agents and ego), integration.
+
+    All agents at once in numpy: each distinct path projects every box once, the rest are (N, N + 1) arrays.
+    """
     if not specs:
         return state
+    table, drivers = _table(specs), _table(specs).drivers
     boxes = agent_boxes(specs, state, sim_time_s)
     everyone = Boxes(*(np.concatenate([a, b]) for a, b in zip(
         (boxes.xy_m, boxes.yaw_rad, boxes.extent_m, boxes.velocity_mps),
         (ego.xy_m, ego.yaw_rad, ego.extent_m, ego.velocity_mps))))
-    projections = _projections([spec.path for spec in specs], everyone.xy_m)
-    n = len(specs)
-    ego_row = n  # the ego is the first box after the agents
-    accel = np.zeros(n)
-    noticed = state.noticed_at_s.copy()
-    stopped = state.stopped_at_s.copy()
-    lane_change_start = state.lane_change_start_s.copy()
-    for i, spec in enumerate(specs):
-        along_s, across_d, path_yaw = projections[id(spec.path)]
-        candidates = np.linalg.norm(everyone.xy_m - boxes.xy_m[i], axis=1) < LEADER_SEARCH_RADIUS_M
-        candidates[i] = False
-        gap, leader_speed = leader_gap(state.s_m[i], state.d_m[i], spec.length_m, spec.width_m, along_s, across_d,
-                                       path_yaw, everyone, candidates)
-        noticed[i], acted_gap = _perceived_leader(spec.driver, noticed[i], state.speed_mps[i], gap, leader_speed,
-                                                  sim_time_s)
-        accel[i] = idm_acceleration(state.speed_mps[i], spec.driver.desired_speed_mps, acted_gap,
-                                    state.speed_mps[i] - leader_speed, spec.driver)
-        if spec.hard_brake is not None and _braking(spec.hard_brake, stopped[i], sim_time_s):
-            accel[i] = -spec.hard_brake.decel_mps2
-            if state.speed_mps[i] <= _EPS and np.isnan(stopped[i]):
-                stopped[i] = sim_time_s
-        accel[i] = np.clip(accel[i], -spec.driver.max_decel_mps2, spec.driver.max_accel_mps2)
-        if (spec.lane_change is not None and np.isnan(lane_change_start[i])
-                and state.s_m[i] - along_s[ego_row] >= spec.lane_change.trigger_ahead_m):
-            lane_change_start[i] = sim_time_s
+    gap, leader_speed, ego_along = _leaders(table, state, everyone)
+    # A distracted driver starts paying attention when its time to collision drops below its threshold,
+    # and acts on the leader only after its reaction time.
+    closing = state.speed_mps - leader_speed
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ttc = np.where(closing > _EPS, gap / np.where(closing > _EPS, closing, 1.0), np.inf)
+    noticed = np.where(np.isnan(state.noticed_at_s) & (ttc < drivers.attention_ttc_s), sim_time_s, state.noticed_at_s)
+    acting = ~np.isnan(noticed) & (sim_time_s - noticed >= drivers.reaction_time_s)
+    accel = idm_acceleration(state.speed_mps, drivers.desired_speed_mps, np.where(acting, gap, np.inf),
+                             state.speed_mps - leader_speed, drivers)
+    # Hard brake: from its start until hold_s after the car came to a stop.
+    stopped = state.stopped_at_s
+    braking = (sim_time_s >= table.brake_at_s) & (np.isnan(stopped) | (sim_time_s < stopped + table.brake_hold_s))
+    accel = np.where(braking, -table.brake_decel_mps2, accel)
+    stopped = np.where(braking & (state.speed_mps <= _EPS) & np.isnan(stopped), sim_time_s, stopped)
+    accel = np.clip(accel, -drivers.max_decel_mps2, drivers.max_accel_mps2)
+    lane_change_start = np.where(np.isnan(state.lane_change_start_s)
+                                 & (state.s_m - ego_along >= table.change_trigger_ahead_m),
+                                 sim_time_s, state.lane_change_start_s)
     speed = np.maximum(0.0, state.speed_mps + accel * dt_s)
-    t_next = sim_time_s + dt_s
-    d = np.array([_lane_change_offset(spec.lane_change, lane_change_start[i], t_next) for i, spec in enumerate(specs)])
-    return replace(state, s_m=state.s_m + 0.5 * (state.speed_mps + speed) * dt_s, speed_mps=speed, d_m=d,
+    return replace(state, s_m=state.s_m + 0.5 * (state.speed_mps + speed) * dt_s, speed_mps=speed,
+                   d_m=_lane_change_offset(table, lane_change_start, sim_time_s + dt_s),
                    lane_change_start_s=lane_change_start, noticed_at_s=noticed, stopped_at_s=stopped)
