@@ -31,25 +31,28 @@ bench: setup
 	$(BIN)/python bench/bench_models.py --json out/bench_models.json
 	$(BIN)/python bench/bench_closed_loop.py --json out/bench_closed_loop.json
 	$(BIN)/python bench/bench_recording.py --json out/bench_recording.json
+	$(BIN)/python bench/bench_eval.py --json out/bench_eval.json
 
 # The paper's Table 1 on our worlds: expert data (perturbed), every network trained with the same data
 # and the same budget (TABLE_MINUTES of one CPU thread each, two trainings at a time on two cores),
-# closed-loop eval on held-out seeds (one at a time, so the latency column is not contended).
+# closed-loop eval on held-out seeds (one planner at a time, each on its many worlds: every row covers at
+# least TABLE_MILES miles, about 9 episodes per mile, with an exact 95 % interval on every rate).
 # `make table` starts from scratch; the file rules below let a single piece be redone.
 TABLE_MINUTES ?= 20
-TABLE_EPISODES ?= 30
+TABLE_MILES ?= 100
 NETWORKS := bcssn resnet50 repvgg_a0 vit_tiny
 TABLE_PLANNERS := expert constant-velocity $(NETWORKS)
 TRAIN := OMP_NUM_THREADS=1 $(BIN)/bcssn-sim train --data out/data/train.zarr --val out/data/val.zarr \
 	--epochs 3 --batch-size 32 --lr 1e-3 --loss-weights 1 30 300 --patience 3 --seed 0 \
 	--max-minutes $(TABLE_MINUTES) --no-progress
-EVAL := $(BIN)/bcssn-sim eval --episodes $(TABLE_EPISODES) --seed 0 --no-record
+EVAL := $(BIN)/bcssn-sim eval --miles $(TABLE_MILES) --seed 0 --no-record
 LANE_KEEPING := $(BIN)/bcssn-sim lane-keeping --episodes 10 --seed 0
-TABLE_NOTE := Ours, on the bcssn-sim mock world ($(TABLE_EPISODES) episodes of the scenario suite, held-out seeds \
-	0-$$(($(TABLE_EPISODES) - 1)), dynamic ego, privileged perception); every network trained on the same 150 perturbed \
+TABLE_NOTE := Ours, on the bcssn-sim mock world (episodes of the scenario suite from held-out seed 0 on, until each \
+	row has at least $(TABLE_MILES) miles; dynamic ego, privileged perception); every network trained on the same 150 perturbed \
 	expert episodes (seeds 1000-1149) with the same command, loss weights and budget ($(TABLE_MINUTES) minutes of one \
 	CPU thread; make table). Not the paper's numbers: the paper evaluated on l5kit with its semantic map. Collisions \
-	per 1000 miles are front / side / rear / total; ADE/FDE are the plans against the expert's plan on the same \
+	per 1000 miles are front / side / rear / total with exact Poisson 95 % intervals (Garwood); rows whose total \
+	intervals overlap are not ranked against each other; ADE/FDE are the plans against the expert's plan on the same \
 	observations; lane keeping is bcssn-sim lane-keeping (the plan's lateral end point, m, per m of offset and per \
 	rad of heading error from the lane; the expert's answer is the target).
 
@@ -76,7 +79,7 @@ out/eval/expert.json out/eval/constant-velocity.json: out/eval/%.json: $(VENV)/.
 	$(EVAL) --planner $* --json $@
 
 out/eval/%.json: out/train/%/best.safetensors
-	OMP_NUM_THREADS=1 $(EVAL) --planner network --checkpoint $< --json $@
+	$(EVAL) --planner network --checkpoint $< --json $@
 
 out/lane_keeping/expert.json out/lane_keeping/constant-velocity.json: out/lane_keeping/%.json: $(VENV)/.installed
 	$(LANE_KEEPING) --planner $* --json $@

@@ -93,6 +93,7 @@ def closed_loop(endpoint: str, worlds: int, processes: int, seconds: float, tag:
         p.join()
     steps, metres = sum(s for s, _ in totals), sum(m for _, m in totals)
     return {"worlds": worlds, "world_processes": processes, "steps": steps, "steps_per_s": steps / seconds,
+            "fewest_steps_of_a_world": min(s for s, _ in totals),
             "miles_per_hour": metres / METRES_PER_MILE / seconds * 3600.0}
 
 

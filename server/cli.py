@@ -52,7 +52,7 @@ def _closed_loop_args(parser: argparse.ArgumentParser, default_episodes: int) ->
                         help="instead of --episodes: run episodes in id order until the finished ones 0 .. K-1 "
                              "cover at least M miles (K does not depend on --worlds)")
     parser.add_argument("--worlds", type=int, default=None, metavar="N",
-                        help="concurrent worlds, each its own Zenoh client (default 4 per core, at most 64; 1 with "
+                        help="concurrent worlds, each its own Zenoh client (default 2 per core, at most 64; 1 with "
                              "--record-zarr)")
     parser.add_argument("--world-processes", type=int, default=None, metavar="P",
                         help="spread the worlds over P `bcssn-sim world` processes (default one per two cores)")

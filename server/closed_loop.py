@@ -32,8 +32,9 @@ MAX_WORLDS = 256
 
 
 def default_worlds(cpus: int | None = None) -> int:
-    """Lockstep worlds wait for the server most of the time, so a few per core keep it busy."""
-    return min(64, 4 * (cpus or os.cpu_count() or 1))
+    """Two per core: a lockstep world waits while the server plans, so one per core leaves cores idle, and on
+    the 2-core machine 4 worlds in one process stepped faster than 1 or 16 (bench/bench_eval.py)."""
+    return min(64, 2 * (cpus or os.cpu_count() or 1))
 
 
 def default_world_processes(worlds: int, cpus: int | None = None) -> int:
