@@ -55,7 +55,8 @@ def _closed_loop_args(parser: argparse.ArgumentParser, default_episodes: int) ->
                         help="concurrent worlds, each its own Zenoh client (default 2 per core, at most 64; 1 with "
                              "--record-zarr)")
     parser.add_argument("--world-processes", type=int, default=None, metavar="P",
-                        help="spread the worlds over P `bcssn-sim world` processes (default one per two cores)")
+                        help="spread the worlds over P `bcssn-sim world` processes (default one per two cores; at most one "
+                             "per world)")
     parser.add_argument("--planner-threads", type=int, default=None, metavar="T",
                         help="the server's torch / ONNX Runtime threads (default: the cores the world processes leave)")
     parser.add_argument("--label", default=None, help="row name of this result in `bcssn-sim report`")

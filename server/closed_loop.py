@@ -18,14 +18,18 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
 from model.evaluation.displacement import DisplacementSummary
-from model.evaluation.dispatch import Dispatcher, EpisodeTarget
+from model.evaluation.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
 from model.evaluation.episodes import EpisodeMetrics
 from model.evaluation.result import Batching, EvalResult, RunSettings
 from model.evaluation.table import format_table
+
+if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run has ended
+    from server.server import ServerStats
 
 SERVER_READY_TIMEOUT_S = 120.0
 MAX_WORLDS = 256
@@ -151,7 +155,7 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     return 0
 
 
-def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str):
+def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str) -> DispatchOutcome:
     world_env = _child_env(OMP_NUM_THREADS="1")
     processes = [subprocess.Popen(world_command(args, endpoint, n, k), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                   text=True, env=world_env) for k, n in enumerate(config.slots())]
@@ -172,8 +176,8 @@ def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str):
                 process.wait()
 
 
-def _server_stats(path: Path):
-    from server.server import ServerStats  # the server's own typed file
+def _server_stats(path: Path) -> "ServerStats | None":
+    from server.server import ServerStats
 
     return ServerStats.model_validate_json(path.read_text()) if path.exists() else None
 

@@ -80,3 +80,15 @@ def test_the_episodes_of_a_world_process_that_dies_are_rerun_elsewhere_or_report
 def test_bad_run_shapes_are_refused_before_anything_starts(flags, message, capsys):
     assert main(["eval", "--planner", "expert", "--no-record", *flags]) == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.timeout(120)
+def test_one_world_process_with_two_worlds_runs_every_episode_once(tmp_path):
+    endpoint, out = free_endpoint(), tmp_path / "world.json"
+    with Server(ServerSettings(listen=[endpoint], planner="constant-velocity"), make_planner("constant-velocity")):
+        assert main(["world", "--connect", endpoint, "--episodes", "3", "--worlds", "2", "--scenario", "lead_brake",
+                     "--seed", "7", "--no-progress", "--json", str(out)]) == 0
+    result = EvalResult.read(out)
+    assert result.planner == "constant-velocity" and result.run.worlds == 2
+    assert [(e.episode_id, e.scenario, e.seed) for e in result.episodes] == [(i, "lead_brake", 7 + i) for i in range(3)]
+    assert result.collisions_per_1000_miles.front.count >= 3  # constant velocity into each braking lead car

@@ -12,7 +12,6 @@ A world process that dies takes its in-flight episodes with it: each is re-run o
 and listed as missing when that fails too or no process is left. Nothing is dropped silently.
 """
 
-import json
 import queue
 import subprocess
 import threading
@@ -230,4 +229,5 @@ class Dispatcher:
 
 
 def encode_message(message: EpisodeDone | EpisodeFailed) -> str:
-    return json.dumps(message.model_dump(mode="json")) + "\n"
+    """One line of a world process's stdout."""
+    return message.model_dump_json() + "\n"
