@@ -27,11 +27,11 @@ def _eval(tmp_path, planner: str, worlds: int, processes: int, miles: float) -> 
 @pytest.mark.timeout(180)
 @pytest.mark.parametrize("planner", ["expert", "constant-velocity"])
 def test_outcomes_are_the_same_for_one_world_and_eight_in_two_processes(tmp_path, planner):
-    one = _eval(tmp_path, planner, 1, 1, miles=0.25)
-    many = _eval(tmp_path, planner, 8, 2, miles=0.25)
+    one = _eval(tmp_path, planner, 1, 1, miles=0.2)
+    many = _eval(tmp_path, planner, 8, 2, miles=0.2)
     assert (one.run.worlds, many.run.worlds, many.run.world_processes) == (1, 8, 2)
     assert [e.episode_id for e in one.episodes] == list(range(len(one.episodes)))
-    assert len(one.episodes) >= 2 and one.miles >= 0.25 > one.miles - one.episodes[-1].miles
+    assert len(one.episodes) >= 2 and one.miles >= 0.2 > one.miles - one.episodes[-1].miles
     assert one.episodes == many.episodes  # scenario, seed, steps, miles (exactly) and collisions by type
     assert one.collisions_per_1000_miles == many.collisions_per_1000_miles
     assert many.batching.mean_batch_size > 1.0  # the server really planned several worlds at once

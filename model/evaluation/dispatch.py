@@ -8,8 +8,10 @@ Which episodes count: with a fixed number, ids 0 .. N-1. With a mileage target, 
 order and the run stops at the shortest completed prefix 0 .. K-1 whose miles reach the target; episodes
 finished beyond K are discarded (and counted), so K depends only on the episodes' outcomes.
 
-A world process that dies takes its in-flight episodes with it: each is re-run once on another process,
-and listed as missing when that fails too or no process is left. Nothing is dropped silently.
+A world process that dies takes its in-flight episodes with it, and an episode can fail in a world (the
+server went away): each is re-run once, and listed as missing when that fails too or no process is left.
+Once one is missing no new episode starts (the run cannot be complete); the episodes not run are missing
+too. Nothing is dropped silently.
 """
 
 import queue
@@ -142,7 +144,12 @@ class Dispatcher:
         alive = [w for w in self.workers if w.alive]
         if not alive:
             return False
-        return any(w.in_flight for w in alive) or bool(self._retry) or self._next < self.target.limit
+        return any(w.in_flight for w in alive) or bool(self._retry) or self._may_start_new()
+
+    def _may_start_new(self) -> bool:
+        """No new episode once one is missing: the run cannot be complete any more (and a dead server would
+        otherwise fail every episode of a mileage target in turn)."""
+        return self._next < self.target.limit and not self._missing
 
     def _fill(self) -> None:
         if self._counted() is not None:
@@ -162,7 +169,7 @@ class Dispatcher:
     def _take(self) -> int | None:
         if self._retry:
             return self._retry.pop(0)
-        if self._next >= self.target.limit:
+        if not self._may_start_new():
             return None
         self._next += 1
         return self._next - 1
