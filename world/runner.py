@@ -110,9 +110,12 @@ def stdin_source() -> Take:
     ids: queue.Queue[int | None] = queue.Queue()
 
     def read() -> None:
-        for line in sys.stdin:
-            if line.strip():
-                ids.put(int(line))
+        try:
+            for line in sys.stdin:
+                if line.strip():
+                    ids.put(int(line))
+        except ValueError as exc:  # not an episode id: stop taking work rather than guess
+            log.error("episode ids on stdin: %s; no more episodes", exc)
         ids.put(None)
 
     threading.Thread(target=read, name="episode-ids", daemon=True).start()
