@@ -6,6 +6,8 @@ the metric needs (once per agent per episode, as in l5kit's closed-loop evaluati
 the episode would hide what else the planner would have hit.
 """
 
+from functools import lru_cache
+
 import numpy as np
 
 from bridge.convert import agents_from_scene, ego_state_from_scene, map_message_from_road_map
@@ -21,6 +23,13 @@ from world.traffic import Boxes, TrafficState, agent_boxes, initial_state, step_
 
 DT_S = 0.1
 _CAMERA_NOISE_STREAM = 0xCA3  # the camera's noise draws from its own stream of the episode's seed
+
+
+@lru_cache(maxsize=16)
+def _route_map_message(route: tuple[str, ...]) -> MapMessage:
+    """The town's map message for a route, built once (20 ms of pydantic for the 18 lanes, per episode of
+    every world otherwise); each episode copies it with its own ids."""
+    return map_message_from_road_map(town().road_map(route), world_id="template", episode_id=0)
 
 
 class MockWorld:
@@ -69,8 +78,9 @@ class MockWorld:
 
     def map_message(self, world_id: str) -> MapMessage:
         scenario = self._require_scenario()
-        return map_message_from_road_map(self.road_map, world_id, self.episode_id).model_copy(
-            update={"scenario": scenario.name, "seed": scenario.seed})
+        return _route_map_message(scenario.route).model_copy(
+            update={"world_id": world_id, "episode_id": self.episode_id, "scenario": scenario.name,
+                    "seed": scenario.seed})
 
     def scene(self) -> SceneFrame:
         """What the planner may know now: the ego and the agents, world frame."""
