@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from bridge.convert import scene_from_observation, trajectory_to_world, waypoints
+from model.evaluation.displacement import displacement_errors
 from model.planners.base import Planner, PlanningInput, planning_input
 from model.scene import RoadMap, SceneFrame
 from server.perception import CameraTracker
@@ -105,12 +106,6 @@ def safety_verdicts(planner: Planner, count: int) -> list[SafetyVerdict | None]:
     if not isinstance(planner, SafetyLayer) or len(planner.last_decisions) != count:
         return [None] * count
     return [SafetyVerdict(action=d.action, reason=bounded(d.reason, 256), ttc_s=d.ttc_s) for d in planner.last_decisions]
-
-
-def displacement_errors(trajectories: np.ndarray, reference: np.ndarray) -> list[tuple[float, float]]:
-    """Per row of (B, 12, 3) plans: (ADE, FDE) in metres of the xy positions against the reference plans."""
-    distances = np.linalg.norm(trajectories[:, :, :2] - reference[:, :, :2], axis=-1)
-    return [(float(d.mean()), float(d[-1])) for d in distances]
 
 
 class PlannerError(ProtocolError):

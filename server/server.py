@@ -82,8 +82,8 @@ class ServerStats(BaseModel):
     planner: str
     batches: int
     mean_batch_size: float
-    ade_m: float
-    fde_m: float
+    ade_m: float | None  # None: no reference planner compared
+    fde_m: float | None
     steps_compared: int
     steps_by_world: dict[str, int]
     refusals_by_code: dict[str, int]
@@ -204,12 +204,12 @@ class Server:
 
     def stats(self) -> "ServerStats":
         """Figures only the server sees: batching, the worlds it served, refusals, and ADE/FDE when a reference
-        planner runs."""
+        planner runs (None when nothing was compared: NaN would not survive its own JSON)."""
         compared = self._steps_compared
-        ade, fde = self._displacement_sums_m / compared if compared else (float("nan"),) * 2
+        ade, fde = (float(v) for v in self._displacement_sums_m / compared) if compared else (None, None)
         return ServerStats(server_id=self.server_id, planner=self.planner.name, batches=self._batches,
                            mean_batch_size=self._planned / self._batches if self._batches else 0.0,
-                           ade_m=float(ade), fde_m=float(fde), steps_compared=compared,
+                           ade_m=ade, fde_m=fde, steps_compared=compared,
                            steps_by_world=dict(self.worlds.served), refusals_by_code=dict(self.refusals))
 
     def info(self) -> ServerInfo:

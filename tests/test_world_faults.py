@@ -43,7 +43,7 @@ def test_a_server_killed_mid_episode_and_back_45_s_later_and_the_world_finishes(
         server = serve(endpoint)
         assert runner.wait(timeout=180) == 0, runner.stderr.read()
         summary = json.loads((tmp_path / "world.json").read_text())
-        assert summary["episodes"] == 3
+        assert len(summary["episodes"]) == 3
     finally:
         kill(runner)
         kill(server)
@@ -60,7 +60,7 @@ def test_a_world_whose_server_never_returns_writes_what_it_finished_and_says_so(
         message = runner.stderr.read()
         assert "gave up after 3 s without a server" in message and "episodes finished" in message
         summary = json.loads((tmp_path / "world.json").read_text())
-        assert 1 <= summary["episodes"] < 200
+        assert 1 <= len(summary["episodes"]) < 200
     finally:
         kill(runner)
         kill(server)

@@ -71,15 +71,19 @@ def _tensor_problems(role: str, arg: "onnxruntime.NodeArg", shapes: tuple[tuple[
     return problems
 
 
-def onnx_forward(path: Path | str) -> Forward:
-    """A checked ONNX Runtime session on the CPU as a forward function of NHWC raster batches."""
+def onnx_forward(path: Path | str, threads: int | None = None) -> Forward:
+    """A checked ONNX Runtime session on the CPU as a forward function of NHWC raster batches; ``threads``:
+    intra-op threads (None: ONNX Runtime's default, all cores)."""
     import onnxruntime
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no ONNX model at {path} (`bcssn-sim export --onnx {path.name}` writes ours)")
+    options = onnxruntime.SessionOptions()
+    if threads is not None:
+        options.intra_op_num_threads = threads
     try:
-        session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     except Exception as exc:  # ORT's own errors are one type per cause; the user needs the file and the cause
         raise ValueError(f"ONNX Runtime cannot load {path}: {exc}") from exc
     signature = signature_of(session, path)
