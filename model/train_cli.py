@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from model.training.config import TrainConfig
+from model.training.config import REGIMES, TrainConfig
 
 _FIELDS = TrainConfig.model_fields
 
@@ -32,8 +32,14 @@ def _override(text: str) -> tuple[str, Any]:
 
 def configure_train(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--model", default=_default("network"), help="network name (bcssn, resnet50, repvgg_a0, vit_tiny)"
+        "--model", default=_default("network"), help="network name (bcssn, resnet50, repvgg_a0, vit_tiny, vectorized)"
     )
+    parser.add_argument(
+        "--regime", choices=REGIMES, default=None,
+        help="training regime of --model vectorized (Urban Driver's: bc, bc-perturb, ms-prediction, urban-driver)",
+    )
+    parser.add_argument("--unroll-steps", type=int, default=_default("unroll_steps"),
+                        help="closed-loop steps of ms-prediction / urban-driver (0.1 s each)")
     parser.add_argument("--data", type=Path, required=True, help="training l5kit zarr")
     parser.add_argument("--val", type=Path, required=True, help="validation l5kit zarr")
     parser.add_argument("--out", type=Path, required=True, help="run directory (checkpoints, resume state, log)")
@@ -61,8 +67,20 @@ def configure_train(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(run=run_train)
 
 
+def _datasets(config: TrainConfig, train_path: Path, val_path: Path) -> tuple[Any, Any]:
+    """Rasters for the raster networks; polyline windows of the regime's length for the vectorized one."""
+    if config.regime is None:
+        from model.data.dataset import EgoPlanningDataset
+
+        return EgoPlanningDataset(train_path), EgoPlanningDataset(val_path)
+    from model.data.vector_dataset import VectorUnrollDataset
+    from model.training.regimes import window_steps
+
+    steps = window_steps(config.regime, config.unroll_steps)
+    return VectorUnrollDataset(train_path, steps), VectorUnrollDataset(val_path, steps)
+
+
 def run_train(args: argparse.Namespace) -> int:
-    from model.data.dataset import EgoPlanningDataset
     from model.training.trainer import train
 
     config = TrainConfig(
@@ -83,12 +101,15 @@ def run_train(args: argparse.Namespace) -> int:
         device=args.device,
         resume=args.resume,
         progress=not args.no_progress,
+        regime=args.regime,
+        unroll_steps=args.unroll_steps,
     )
-    result = train(config, EgoPlanningDataset(args.data), EgoPlanningDataset(args.val))
+    result = train(config, *_datasets(config, args.data, args.val))
     if os.environ.get("RANK", "0") != "0":  # under torchrun, one summary is enough
         return 0
+    regime = "" if config.regime is None else f" ({config.regime})"
     print(
-        f"{config.network}: {result.epochs_completed} epochs ({result.stop_reason}), "
+        f"{config.network}{regime}: {result.epochs_completed} epochs ({result.stop_reason}), "
         f"best val loss {result.best_val_loss:.5f} -> {result.best_checkpoint}"
     )
     return 0

@@ -49,6 +49,11 @@ class NetworkPlanner:
             raise ValueError("backend 'onnxruntime' runs on the CPU only; use backend 'torch' for other devices")
         model, info = load_checkpoint(path, device)
         model = prepare_for_inference(model)
+        # A network without a raster (the vectorized planner) plans from the scene and map themselves.
+        self.needs_raster = bool(getattr(model, "needs_raster", True))
+        if not self.needs_raster and backend != "torch":
+            raise ValueError(f"{info.network} runs on backend 'torch' only; its ONNX export is `bcssn-sim export`")
+        self._model = model
         self._forward = _onnxruntime_forward(model, info.network) if backend == "onnxruntime" else _torch_forward(model)
         self.name = info.network
         self.checkpoint = path
@@ -58,6 +63,10 @@ class NetworkPlanner:
         """(B, 12, 3) float64 x_m, y_m, yaw_rad at t = 0.1 .. 1.2 s in each ego frame."""
         if not batch:
             return np.zeros((0, TRAJECTORY_STEPS, 3))
+        if not self.needs_raster:
+            from model.networks.vectorized import plan_scenes
+
+            return plan_scenes(self._model, [i.scene for i in batch], [i.road_map for i in batch]).astype(np.float64)
         rasters = np.stack([_checked_raster(item, index) for index, item in enumerate(batch)])
         return np.asarray(self._forward(rasters), dtype=np.float64)
 

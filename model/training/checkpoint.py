@@ -92,7 +92,7 @@ def save_checkpoint(path: Path, model: nn.Module, network: str, metadata: Mappin
         "format": CHECKPOINT_FORMAT,
         "network": network,
         "network_config": net.config.model_dump(mode="json"),
-        "input": INPUT_SPEC,
+        "input": getattr(net, "input_spec", INPUT_SPEC),
         "output": OUTPUT_SPEC,
         "torch_version": torch.__version__,
         **metadata,

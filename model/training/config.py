@@ -1,9 +1,13 @@
 """Everything that defines a training run; stored in every checkpoint's JSON."""
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+# The vectorized network's training regimes (model.training.regimes says what each one is).
+Regime = Literal["bc", "bc-perturb", "ms-prediction", "urban-driver"]
+REGIMES: tuple[str, ...] = Regime.__args__
 
 
 class TrainConfig(BaseModel):
@@ -32,3 +36,13 @@ class TrainConfig(BaseModel):
     device: str = "auto"  # auto (CUDA when present) | cpu | cuda
     resume: bool = False
     progress: bool = True
+    # The vectorized network's training regime (model.training.regimes); raster networks have none.
+    regime: Regime | None = None
+    unroll_steps: int = Field(8, ge=1)  # steps of the ms-prediction / urban-driver unroll (0.1 s each)
+
+    @model_validator(mode="after")
+    def _regime_only_for_vectorized(self) -> "TrainConfig":
+        if (self.network == "vectorized") != (self.regime is not None):
+            raise ValueError("--regime is required with --model vectorized and only with it "
+                             f"(network {self.network!r}, regime {self.regime!r})")
+        return self

@@ -1,7 +1,8 @@
 """ONNX export of a trained network (Unity's inference engine and ONNX Runtime take ONNX).
 
 The exported graph is the inference form (BN folded, RepVGG re-parameterised) with a dynamic batch:
-input ``raster`` (B, 5, 224, 224) float32, output ``trajectory`` (B, 12, 3) x_m, y_m, yaw_rad.
+input ``raster`` (B, 5, 224, 224) float32, output ``trajectory`` (B, 12, 3) x_m, y_m, yaw_rad. A network
+without a raster (the vectorized planner) names its own inputs through ``example_inputs``.
 """
 
 import json
@@ -25,17 +26,18 @@ def export_onnx(model: nn.Module, path: Path, metadata: dict[str, Any], image_si
     """Write ``model`` (made inference-ready, in place) to ``path``; ``metadata`` goes into the
     ONNX metadata_props as JSON values so the file describes itself."""
     model = prepare_for_inference(model).cpu()
-    example = torch.rand(2, model.config.in_channels, image_size, image_size)
+    example = example_inputs(model, 2, torch.Generator().manual_seed(0), image_size)
+    batch_dim = torch.export.Dim("batch")  # one symbol: every input shares the batch
     path.parent.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the exporter's deprecation chatter is not actionable here
         torch.onnx.export(
             model,
-            (example,),
+            tuple(example.values()),
             str(path),
-            input_names=[INPUT_NAME],
+            input_names=list(example),
             output_names=[OUTPUT_NAME],
-            dynamic_shapes={"raster": {0: torch.export.Dim("batch")}},
+            dynamic_shapes={name: {0: batch_dim} for name in example},
             dynamo=True,
             verbose=False,
         )
@@ -45,12 +47,19 @@ def export_onnx(model: nn.Module, path: Path, metadata: dict[str, Any], image_si
     return path
 
 
+def example_inputs(model: nn.Module, batch: int, generator: torch.Generator, image_size: int = 224) -> dict[str, torch.Tensor]:
+    """Seeded random inputs by ONNX input name: the network's own, else a raster batch in [0, 1]."""
+    own = getattr(model, "example_inputs", None)
+    if callable(own):
+        return own(batch, generator)
+    return {INPUT_NAME: torch.rand(batch, model.config.in_channels, image_size, image_size, generator=generator)}
+
+
 def onnx_max_abs_error(model: nn.Module, path: Path, batch: int = 3, seed: int = 0, image_size: int = 224) -> float:
-    """Largest |torch - onnxruntime| over a seeded random raster batch (model in eval mode)."""
-    generator = torch.Generator().manual_seed(seed)
-    raster = torch.rand(batch, model.config.in_channels, image_size, image_size, generator=generator)
+    """Largest |torch - onnxruntime| over a seeded random input batch (model in eval mode)."""
+    inputs = example_inputs(model, batch, torch.Generator().manual_seed(seed), image_size)
     with torch.inference_mode():
-        expected = model.eval()(raster).numpy()
+        expected = model.eval()(*inputs.values()).numpy()
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    (actual,) = session.run([OUTPUT_NAME], {INPUT_NAME: raster.numpy()})
+    (actual,) = session.run([OUTPUT_NAME], {name: value.numpy() for name, value in inputs.items()})
     return float(np.abs(actual - expected).max())

@@ -13,6 +13,7 @@ import json
 import math
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +28,7 @@ from model.training.checkpoint import atomic_write, load_state, save_checkpoint,
 from model.training.config import TrainConfig
 from model.training.distributed import Runtime, finish, init_runtime, max_across, shutdown, sum_across
 from model.training.loss import availability_weighted_mse, trajectory_targets
+from model.training.regimes import BatchLoss, regime_loss
 from model.training.schedule import CosineSchedule
 
 BEST_NAME = "best.safetensors"
@@ -74,6 +76,14 @@ def loss_on_batch(model: nn.Module, batch: dict[str, torch.Tensor], device: torc
     return availability_weighted_mse(model(image), target, availability, coordinate_weights)
 
 
+def batch_loss(config: TrainConfig) -> BatchLoss:
+    """``(model, batch, device) -> loss`` of the run: the regime's for the vectorized network, else
+    ``loss_on_batch`` with the config's weights."""
+    if config.regime is None:
+        return partial(loss_on_batch, coordinate_weights=config.loss_weights)
+    return regime_loss(config.regime, config.unroll_steps, config.loss_weights)
+
+
 def seeded_subset(dataset: Dataset, max_samples: int | None, seed: int) -> Dataset:
     """A reproducible random subset of ``max_samples`` items (the whole set when None or larger).
 
@@ -104,6 +114,7 @@ class _Run:
         torch.manual_seed(config.seed)
         self.train_set = seeded_subset(train_set, config.max_samples, config.seed)
         self.net = create_network(config.network, **config.network_overrides).to(runtime.device)
+        self.batch_loss = batch_loss(config)
         device_ids = [runtime.device.index] if runtime.device.type == "cuda" else None
         self.model: nn.Module = (
             DistributedDataParallel(self.net, device_ids=device_ids) if runtime.distributed else self.net
@@ -230,7 +241,7 @@ class _Run:
             leave=False,
         )
         for batch in bar:
-            loss = loss_on_batch(self.model, batch, self.runtime.device, self.config.loss_weights)
+            loss = self.batch_loss(self.model, batch, self.runtime.device)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if self.config.grad_clip_norm is not None:
@@ -254,8 +265,8 @@ class _Run:
         self.model.eval()
         total, count = 0.0, 0
         for batch in self.val_loader:
-            size = len(batch["image"])
-            total += loss_on_batch(self.net, batch, self.runtime.device, self.config.loss_weights).item() * size
+            size = len(next(iter(batch.values())))
+            total += self.batch_loss(self.net, batch, self.runtime.device).item() * size
             count += size
         loss_sum, sample_count = sum_across(self.runtime, [total, float(count)])
         if sample_count == 0:

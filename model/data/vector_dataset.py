@@ -1,0 +1,68 @@
+"""``VectorUnrollDataset``: windows of consecutive logged frames as polylines, for the vectorized regimes.
+
+An item is a window of ``steps`` frames of one scene starting at frame i: the polylines of each frame
+(agents and map from the log, selected around the *logged* ego of that frame, anchored at the logged
+ego of frame i), and the logged ego poses of frames i .. i + steps - 1 + 12 (what every step's plan
+and the simulated ego are compared with). With ``steps`` 1 it is the open-loop (BC) sample of frame i.
+"""
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from model.data.l5kit_zarr import L5kitZarr
+from model.data.samples import FUTURE_NUM_FRAMES
+from model.data.vectorize import world_polylines
+
+
+class VectorUnrollDataset(Dataset):
+    """Items are dicts of float32 tensors (T = ``steps``, L = T + 12 logged poses, index 0 = frame i):
+
+    ``points`` (T, N, P, 6), ``point_mask`` (T, N, P), ``static`` (T, N, S): polylines per step;
+    ``log_xy`` (L, 2) metres, anchored world frame (frame i's ego at the origin); ``log_yaw`` (L,) rad;
+    ``log_available`` (L,) 1 where that frame exists in the scene; ``ego_velocity`` (2,) world m/s at
+    frame i; ``ego_extent`` (2,) length, width in metres.
+    """
+
+    def __init__(self, paths: str | Path | Sequence[str | Path], steps: int = 1,
+                 future_num_frames: int = FUTURE_NUM_FRAMES) -> None:
+        if steps < 1:
+            raise ValueError(f"steps must be >= 1, got {steps}")
+        path_list = [paths] if isinstance(paths, (str, Path)) else list(paths)
+        self.sources = [L5kitZarr(p) for p in path_list]
+        self.steps = steps
+        self.future_num_frames = future_num_frames
+        self.windows: list[tuple[int, int]] = []  # (source, first frame) of every window inside one scene
+        for source, data in enumerate(self.sources):
+            for scene in range(data.num_scenes):
+                frames = data.scene_frame_range(scene)
+                self.windows += [(source, start) for start in range(frames.start, frames.stop - steps + 1)]
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        source, start = self.windows[index]
+        data = self.sources[source]
+        scene = int(data.frame_scene[start])
+        road_map = data.road_map(scene)
+        anchor = data.ego_xy_m[start]
+        polylines = [world_polylines(data.scene_frame(frame), road_map, anchor, center_xy_m=data.ego_xy_m[frame])
+                     for frame in range(start, start + self.steps)]
+        logged = np.arange(start, start + self.steps + self.future_num_frames)
+        available = logged < data.scene_frame_range(scene).stop
+        clipped = np.where(available, logged, start)
+        item = {
+            "points": np.stack([p.points for p in polylines]),
+            "point_mask": np.stack([p.point_mask for p in polylines]),
+            "static": np.stack([p.static for p in polylines]),
+            "log_xy": data.ego_xy_m[clipped] - anchor,
+            "log_yaw": data.ego_yaw_rad[clipped],
+            "log_available": available,
+            "ego_velocity": data.ego_velocity_mps[start],
+            "ego_extent": data.scene_ego_extent_m[scene],
+        }
+        return {key: torch.from_numpy(np.asarray(value, dtype=np.float32)) for key, value in item.items()}

@@ -1,0 +1,180 @@
+"""The scene as polylines for the vectorized planner (Urban Driver's input), numpy only.
+
+Every polyline has ``POINTS_PER_POLYLINE`` points; each point carries (x, y, dir_x, dir_y, vx, vy) in the
+*anchored world frame* (the planner world frame translated so that ``anchor_xy`` is the origin: float32
+stays exact near the ego on l5kit's city-sized coordinates). The ego-frame rotation is done later, in
+torch (``model.networks.vectorized.ego_frame_features``), because the Urban Driver regime moves the ego
+differentiably and needs the features as a function of its pose.
+
+- Agents: the ``MAX_AGENTS`` nearest within ``RADIUS_M`` of the selection centre, each a history of
+  ``POINTS_PER_POLYLINE`` poses 0.1 s apart, back-extrapolated at constant velocity from the current
+  state. A SceneFrame carries no history (the wire sends the current state and velocity only), so
+  closed loop cannot have a logged one; training uses the same extrapolation so that the network never
+  sees a history in training that it cannot have on the server.
+- Map: lane centrelines, left and right boundaries and crosswalks resampled every
+  ``MAP_POINT_SPACING_M`` and cut into segments of ``POINTS_PER_POLYLINE`` points; the ``MAX_MAP``
+  segments nearest to the centre (within ``RADIUS_M``). Direction is the polyline's tangent, velocity 0.
+- Static features per polyline: one-hot of ``POLYLINE_TYPES`` + extent (length, width) in metres.
+Padding rows and points are zero with mask 0.
+"""
+
+from dataclasses import dataclass
+from typing import TypeVar
+
+import numpy as np
+
+from model.scene import AGENT_CLASSES, RoadMap, SceneFrame
+
+POINTS_PER_POLYLINE = 10
+HISTORY_DT_S = 0.1
+MAX_AGENTS = 24
+MAX_MAP = 48
+RADIUS_M = 50.0
+MAP_POINT_SPACING_M = 2.0
+MAP_TYPES = ("centerline", "left_boundary", "right_boundary", "crosswalk")
+POLYLINE_TYPES: tuple[str, ...] = ("ego", *AGENT_CLASSES, *MAP_TYPES)
+POINT_DIMS = 6  # x_m, y_m, dir_x, dir_y, vx_mps, vy_mps
+STATIC_DIMS = len(POLYLINE_TYPES) + 2  # type one-hot, length_m, width_m
+NUM_POLYLINES = MAX_AGENTS + MAX_MAP  # without the ego, which is built from its (possibly simulated) pose
+
+ArrayT = TypeVar("ArrayT")  # numpy array or torch tensor: the history formula serves both
+
+
+def history_offsets_s() -> np.ndarray:
+    """(P,) seconds back in time of each history point: 0, 0.1, ..., 0.9."""
+    return np.arange(POINTS_PER_POLYLINE) * HISTORY_DT_S
+
+
+def constant_velocity_history(xy: ArrayT, velocity: ArrayT, offsets_s: ArrayT) -> ArrayT:
+    """(..., P, 2) positions ``offsets_s`` (P,) seconds ago of bodies at ``xy`` (..., 2) moving at
+    ``velocity`` (..., 2). Pure arithmetic, so the same code builds agents (numpy) and the ego (torch)."""
+    return xy[..., None, :] - velocity[..., None, :] * offsets_s[:, None]
+
+
+def one_hot_type(name: str) -> np.ndarray:
+    row = np.zeros(len(POLYLINE_TYPES), dtype=np.float32)
+    row[POLYLINE_TYPES.index(name)] = 1.0
+    return row
+
+
+@dataclass(frozen=True)
+class WorldPolylines:
+    """Agents then map segments, ``NUM_POLYLINES`` rows: ``points`` (N, P, 6), ``point_mask`` (N, P),
+    ``static`` (N, STATIC_DIMS), all float32, anchored world frame."""
+
+    points: np.ndarray
+    point_mask: np.ndarray
+    static: np.ndarray
+
+
+@dataclass(frozen=True)
+class MapSegments:
+    """Every segment of one map: ``points`` (S, P, 4) world x, y, dir_x, dir_y; ``point_mask`` (S, P);
+    ``static`` (S, STATIC_DIMS)."""
+
+    points: np.ndarray
+    point_mask: np.ndarray
+    static: np.ndarray
+
+
+def _resample(points: np.ndarray, spacing_m: float) -> np.ndarray:
+    """(K, 2) polyline -> points every ``spacing_m`` along it (its last point kept)."""
+    pts = np.asarray(points, dtype=np.float64)
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0.0:
+        return pts[:1]
+    stations = np.append(np.arange(0.0, s[-1], spacing_m), s[-1])
+    return np.stack([np.interp(stations, s, pts[:, 0]), np.interp(stations, s, pts[:, 1])], axis=-1)
+
+
+def _segments(points: np.ndarray, kind: str) -> list[tuple[np.ndarray, str]]:
+    """Cut one resampled polyline into pieces of at most P points; consecutive pieces share a point."""
+    step = POINTS_PER_POLYLINE - 1
+    return [(points[i:i + POINTS_PER_POLYLINE], kind) for i in range(0, max(len(points) - 1, 1), step)]
+
+
+def map_segments(road_map: RoadMap) -> MapSegments:
+    """All segments of ``road_map`` (cached per map object by ``_MapCache``)."""
+    pieces: list[tuple[np.ndarray, str]] = []
+    sources = [(road_map.centerlines, "centerline"), (road_map.left_boundaries, "left_boundary"),
+               (road_map.right_boundaries, "right_boundary")]
+    for polylines, kind in sources:
+        for line in polylines:
+            pieces += _segments(_resample(line, MAP_POINT_SPACING_M), kind)
+    for polygon in road_map.crosswalks:
+        closed = np.concatenate([polygon, polygon[:1]])
+        pieces += _segments(_resample(closed, MAP_POINT_SPACING_M), "crosswalk")
+    count = len(pieces)
+    points = np.zeros((count, POINTS_PER_POLYLINE, 4), dtype=np.float64)
+    mask = np.zeros((count, POINTS_PER_POLYLINE), dtype=np.float32)
+    static = np.zeros((count, STATIC_DIMS), dtype=np.float32)
+    for row, (piece, kind) in enumerate(pieces):
+        k = len(piece)
+        tangent = np.gradient(piece, axis=0) if k > 1 else np.array([[1.0, 0.0]])
+        tangent = tangent / np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
+        points[row, :k, :2], points[row, :k, 2:] = piece, tangent
+        mask[row, :k] = 1.0
+        static[row, :len(POLYLINE_TYPES)] = one_hot_type(kind)
+    return MapSegments(points=points, point_mask=mask, static=static)
+
+
+class _MapCache:
+    """Segments of the last few maps, by object identity (an episode keeps one RoadMap object)."""
+
+    def __init__(self, size: int = 8) -> None:
+        self.size = size
+        self.entries: dict[int, tuple[RoadMap, MapSegments]] = {}
+
+    def get(self, road_map: RoadMap) -> MapSegments:
+        entry = self.entries.get(id(road_map))
+        if entry is None or entry[0] is not road_map:
+            if len(self.entries) >= self.size:
+                self.entries.pop(next(iter(self.entries)))
+            entry = (road_map, map_segments(road_map))
+            self.entries[id(road_map)] = entry
+        return entry[1]
+
+
+_MAP_CACHE = _MapCache()
+
+
+def _nearest(distances_m: np.ndarray, limit: int) -> np.ndarray:
+    """Indices of the ``limit`` smallest distances within RADIUS_M, nearest first."""
+    inside = np.nonzero(distances_m <= RADIUS_M)[0]
+    return inside[np.argsort(distances_m[inside], kind="stable")[:limit]]
+
+
+def world_polylines(scene: SceneFrame, road_map: RoadMap, anchor_xy_m: np.ndarray,
+                    center_xy_m: np.ndarray | None = None) -> WorldPolylines:
+    """The agents and map around ``center_xy_m`` (default: the scene's ego), translated by ``-anchor_xy_m``."""
+    center = scene.ego_xy_m if center_xy_m is None else center_xy_m
+    anchor = np.asarray(anchor_xy_m, dtype=np.float64)
+    points = np.zeros((NUM_POLYLINES, POINTS_PER_POLYLINE, POINT_DIMS), dtype=np.float64)
+    mask = np.zeros((NUM_POLYLINES, POINTS_PER_POLYLINE), dtype=np.float32)
+    static = np.zeros((NUM_POLYLINES, STATIC_DIMS), dtype=np.float32)
+
+    agents = _nearest(np.hypot(*(scene.agents_xy_m - center).T) if len(scene.agents_xy_m) else np.zeros(0), MAX_AGENTS)
+    count = len(agents)
+    velocity = scene.agents_velocity_mps[agents]
+    yaw = scene.agents_yaw_rad[agents]
+    points[:count, :, :2] = constant_velocity_history(scene.agents_xy_m[agents] - anchor, velocity, history_offsets_s())
+    points[:count, :, 2] = np.cos(yaw)[:, None]
+    points[:count, :, 3] = np.sin(yaw)[:, None]
+    points[:count, :, 4:] = velocity[:, None, :]
+    mask[:count] = 1.0
+    for row, (agent_class, extent) in enumerate(zip(scene.agents_class[agents], scene.agents_extent_m[agents])):
+        static[row, :len(POLYLINE_TYPES)] = one_hot_type(AGENT_CLASSES[int(agent_class)])
+        static[row, len(POLYLINE_TYPES):] = extent
+
+    segments = _MAP_CACHE.get(road_map)
+    if len(segments.points):
+        gap = np.hypot(segments.points[..., 0] - center[0], segments.points[..., 1] - center[1])
+        nearest = _nearest(np.where(segments.point_mask > 0, gap, np.inf).min(axis=1), MAX_MAP)
+        rows = slice(MAX_AGENTS, MAX_AGENTS + len(nearest))
+        points[rows, :, :4] = segments.points[nearest]
+        points[rows, :, :2] -= anchor
+        points[rows] *= segments.point_mask[nearest][..., None]  # padding points stay exactly zero
+        mask[rows] = segments.point_mask[nearest]
+        static[rows] = segments.static[nearest]
+    return WorldPolylines(points=points.astype(np.float32), point_mask=mask, static=static)

@@ -1,0 +1,149 @@
+"""Urban Driver's regimes: the torch kinematic model against the numpy one, the unroll's gradients, and
+each regime lowering its own loss on a small mock-world recording."""
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader, Subset
+
+from dynamics import VehicleState, unicycle_step
+from dynamics.kinematic_torch import UnicycleTensors, unicycle_step_torch
+from model.data.vector_dataset import VectorUnrollDataset
+from model.data.writer import ZarrEpisodeWriter
+from model.networks import create_network
+from model.planners.expert import ExpertPlanner
+from model.train_cli import configure_train
+from model.training.config import REGIMES, TrainConfig
+from model.training.regimes import regime_loss, unroll, window_steps
+from world.loop import run_local_episode
+from world.recording import EpisodeRecorder
+from world.sim import MockWorld
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+SMALL = dict(dim=32, local_layers=2, heads=2)
+WEIGHTS = (1.0, 1.0, 1.0)
+STEPS = 4
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One expert episode of the mock world, recorded (with its pushes) through the project's recorder."""
+    path = tmp_path_factory.mktemp("rec") / "mock.zarr"
+    with ZarrEpisodeWriter(path) as writer:
+        run_local_episode(MockWorld(), ExpertPlanner(), "lead_brake", 3, hooks=EpisodeRecorder(writer))
+    return path
+
+
+def first_batch(recording: Path, steps: int, size: int = 8) -> dict[str, torch.Tensor]:
+    dataset = VectorUnrollDataset(recording, steps)
+    return next(iter(DataLoader(Subset(dataset, range(0, len(dataset), len(dataset) // size)), batch_size=size)))
+
+
+def test_torch_unicycle_matches_the_numpy_model_step_for_step() -> None:
+    rng = np.random.default_rng(0)
+    # Hard braking first, so that the clamp at standstill is exercised too.
+    controls = np.stack([np.r_[np.full(10, -8.0), rng.uniform(-3, 4, 20)], rng.uniform(-0.5, 0.5, 30)], axis=1)
+    state = VehicleState(x_m=3.0, y_m=-1.0, yaw_rad=0.4, speed_mps=6.0)
+    tensors = UnicycleTensors(*(torch.tensor([v], dtype=torch.float64) for v in (3.0, -1.0, 0.4, 6.0)))
+    stopped = False
+    for acceleration, yaw_rate in controls:
+        state = unicycle_step(state, acceleration, yaw_rate, 0.1)
+        stopped |= state.speed_mps == 0.0
+        tensors = unicycle_step_torch(tensors, torch.tensor([acceleration]), torch.tensor([yaw_rate]), 0.1)
+        got = [t.item() for t in (tensors.x_m, tensors.y_m, tensors.yaw_rad, tensors.speed_mps)]
+        assert got == pytest.approx([state.x_m, state.y_m, state.yaw_rad, state.speed_mps], abs=1e-12)
+    assert stopped and state.speed_mps > 0
+
+
+def test_the_differentiable_unroll_moves_the_ego_as_the_numpy_model(recording: Path) -> None:
+    torch.manual_seed(0)
+    model = create_network("vectorized", **SMALL).double()
+    batch = {k: v.double() for k, v in first_batch(recording, STEPS).items()}
+    rolled = unroll(model, batch, STEPS, differentiable=True, coordinate_weights=WEIGHTS)
+    start = rolled.states[0]
+    for row in range(len(batch["log_xy"])):
+        state = VehicleState(x_m=start.x_m[row].item(), y_m=start.y_m[row].item(), yaw_rad=start.yaw_rad[row].item(),
+                             speed_mps=start.speed_mps[row].item())
+        for t in range(STEPS):
+            acceleration, yaw_rate = rolled.controls[row, t].tolist()
+            state = unicycle_step(state, acceleration, yaw_rate, 0.1)
+            simulated = rolled.states[t + 1]
+            assert [simulated.x_m[row].item(), simulated.y_m[row].item(), simulated.yaw_rad[row].item(),
+                    simulated.speed_mps[row].item()] == pytest.approx(
+                [state.x_m, state.y_m, state.yaw_rad, state.speed_mps], abs=1e-9)
+    # The ego is moved by its plan: its first waypoint is where the unicycle ends up (while not stopped).
+    first = rolled.plans[0][:, 0].detach()
+    moved = rolled.states[1]
+    heading = start.yaw_rad
+    dx, dy = moved.x_m - start.x_m, moved.y_m - start.y_m
+    ahead = torch.cos(heading) * dx + torch.sin(heading) * dy
+    left = -torch.sin(heading) * dx + torch.cos(heading) * dy
+    going = moved.speed_mps > 0
+    torch.testing.assert_close(torch.hypot(ahead, left)[going], torch.hypot(first[:, 0], first[:, 1])[going])
+
+
+@pytest.mark.parametrize("regime, reaches", [("urban-driver", True), ("ms-prediction", False)])
+def test_gradient_through_time_reaches_the_first_plan_only_in_urban_driver(recording: Path, regime: str,
+                                                                           reaches: bool) -> None:
+    torch.manual_seed(0)
+    model = create_network("vectorized", **SMALL)
+    rolled = unroll(model, first_batch(recording, STEPS), STEPS, differentiable=regime == "urban-driver",
+                    coordinate_weights=WEIGHTS)
+    (gradient,) = torch.autograd.grad(rolled.plan_losses[-1], rolled.plans[0], allow_unused=True)
+    if reaches:
+        assert gradient is not None and gradient.abs().sum() > 0
+    else:
+        assert gradient is None or gradient.abs().sum() == 0
+
+
+@pytest.mark.parametrize("regime", REGIMES)
+def test_each_regime_lowers_its_own_loss(recording: Path, regime: str) -> None:
+    torch.manual_seed(0)
+    model = create_network("vectorized", **SMALL)
+    loss_fn = regime_loss(regime, STEPS, (1.0, 30.0, 300.0))
+    batch = first_batch(recording, window_steps(regime, STEPS))
+
+    def measured() -> float:
+        torch.manual_seed(1)  # the same perturbations before and after (bc-perturb)
+        with torch.no_grad():
+            return loss_fn(model, batch, torch.device("cpu")).item()
+
+    before = measured()
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    for step in range(30):
+        torch.manual_seed(100 + step)
+        loss = loss_fn(model, batch, torch.device("cpu"))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    after = measured()
+    assert math.isfinite(after) and after < 0.5 * before, (before, after)
+
+
+def test_regime_is_required_with_the_vectorized_network_and_only_there(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="regime"):
+        TrainConfig(network="vectorized", out_dir=tmp_path)
+    with pytest.raises(ValueError, match="regime"):
+        TrainConfig(network="bcssn", regime="bc", out_dir=tmp_path)
+
+
+def test_train_command_runs_a_regime_and_resumes(recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    parser = argparse.ArgumentParser()
+    configure_train(parser)
+    common = ["--model", "vectorized", "--regime", "urban-driver", "--unroll-steps", "3", "--data", str(recording),
+              "--val", str(recording), "--out", str(out), "--batch-size", "8", "--max-samples", "16",
+              "--no-progress", "--device", "cpu", "--set", "dim=32", "--set", "heads=2"]
+    for extra in (["--epochs", "1"], ["--epochs", "2", "--resume"]):
+        args = parser.parse_args(common + extra)
+        assert args.run(args) == 0
+    log = [json.loads(line) for line in (out / "train_log.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in log] == [1, 2]
+    document = json.loads((out / "best.json").read_text())
+    assert document["network"] == "vectorized" and document["training"]["regime"] == "urban-driver"
