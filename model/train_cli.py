@@ -10,6 +10,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 from model.training.config import REGIMES, TrainConfig
 
 _FIELDS = TrainConfig.model_fields
@@ -80,10 +82,8 @@ def _datasets(config: TrainConfig, train_path: Path, val_path: Path) -> tuple[An
     return VectorUnrollDataset(train_path, steps), VectorUnrollDataset(val_path, steps)
 
 
-def run_train(args: argparse.Namespace) -> int:
-    from model.training.trainer import train
-
-    config = TrainConfig(
+def _train_config(args: argparse.Namespace) -> TrainConfig:
+    return TrainConfig(
         network=args.model,
         network_overrides=dict(args.overrides),
         out_dir=args.out,
@@ -104,6 +104,16 @@ def run_train(args: argparse.Namespace) -> int:
         regime=args.regime,
         unroll_steps=args.unroll_steps,
     )
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from model.training.trainer import train
+
+    try:
+        config = _train_config(args)
+    except ValidationError as exc:  # e.g. --model vectorized without --regime: one line, no traceback
+        print(f"bcssn-sim train: {'; '.join(error['msg'] for error in exc.errors())}")
+        return 2
     result = train(config, *_datasets(config, args.data, args.val))
     if os.environ.get("RANK", "0") != "0":  # under torchrun, one summary is enough
         return 0

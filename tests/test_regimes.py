@@ -126,11 +126,17 @@ def test_each_regime_lowers_its_own_loss(recording: Path, regime: str) -> None:
     assert math.isfinite(after) and after < 0.5 * before, (before, after)
 
 
-def test_regime_is_required_with_the_vectorized_network_and_only_there(tmp_path: Path) -> None:
+def test_regime_is_required_with_the_vectorized_network_and_only_there(tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(ValueError, match="regime"):
         TrainConfig(network="vectorized", out_dir=tmp_path)
     with pytest.raises(ValueError, match="regime"):
         TrainConfig(network="bcssn", regime="bc", out_dir=tmp_path)
+    parser = argparse.ArgumentParser()
+    configure_train(parser)
+    args = parser.parse_args(["--model", "vectorized", "--data", "a", "--val", "b", "--out", str(tmp_path / "r")])
+    assert args.run(args) == 2
+    assert "--regime is required" in capsys.readouterr().out and not (tmp_path / "r").exists()
 
 
 def test_train_command_runs_a_regime_and_resumes(recording: Path, tmp_path: Path) -> None:
