@@ -153,7 +153,7 @@ def best_bcssn_summary(rows: list[dict[str, Any]], batch_sizes: list[int]) -> di
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--networks", default=",".join(list_networks()))
+    parser.add_argument("--networks", default=",".join(list_networks(raster_only=True)))
     parser.add_argument("--batch-sizes", default="1,16")
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--repeats", type=int, default=15)
