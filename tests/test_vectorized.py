@@ -11,7 +11,7 @@ from model.networks import create_network
 from model.networks.vectorized import POINT_FEATURES, ego_frame_features, scene_inputs
 from model.planners.base import Planner, PlanningInput, planning_input
 from model.planners.learned import NetworkPlanner
-from model.scene import RoadMap, SceneFrame, world_to_ego
+from model.scene import EMPTY_MAP, RoadMap, SceneFrame, world_to_ego
 from model.training.checkpoint import read_checkpoint_info, save_checkpoint
 from model.training.export import export_onnx, onnx_max_abs_error
 
@@ -117,4 +117,6 @@ def test_network_planner_plans_from_the_scene_without_a_raster(tmp_path: Path) -
     np.testing.assert_allclose(planner.plan(batch[1:]), plans[1:], atol=1e-5)  # batching changes nothing
     with pytest.raises(ValueError, match="torch"):
         NetworkPlanner(checkpoint, backend="onnxruntime")
-    assert planner.plan([PlanningInput(frames[0], road_map)]).shape == (1, 12, 3)
+    alone = SceneFrame(ego_xy_m=np.zeros(2), ego_yaw_rad=0.0, ego_extent_m=np.array([4.5, 1.9]),
+                       ego_velocity_mps=np.zeros(2))  # no agents, no map: only the ego's row is valid
+    assert np.isfinite(planner.plan([PlanningInput(alone, EMPTY_MAP)])).all()

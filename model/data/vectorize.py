@@ -154,7 +154,7 @@ def world_polylines(scene: SceneFrame, road_map: RoadMap, anchor_xy_m: np.ndarra
     mask = np.zeros((NUM_POLYLINES, POINTS_PER_POLYLINE), dtype=np.float32)
     static = np.zeros((NUM_POLYLINES, STATIC_DIMS), dtype=np.float32)
 
-    agents = _nearest(np.hypot(*(scene.agents_xy_m - center).T) if len(scene.agents_xy_m) else np.zeros(0), MAX_AGENTS)
+    agents = _nearest(np.linalg.norm(scene.agents_xy_m - center, axis=1), MAX_AGENTS)
     count = len(agents)
     velocity = scene.agents_velocity_mps[agents]
     yaw = scene.agents_yaw_rad[agents]
