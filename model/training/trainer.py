@@ -57,7 +57,8 @@ class _Progress:
 
 def train(config: TrainConfig, train_set: Dataset, val_set: Dataset) -> TrainResult:
     """Train ``config.network`` on ``train_set`` (items as EgoPlanningDataset yields, or VectorUnrollDataset
-    for the vectorized network's regimes), validating on ``val_set`` after every epoch. Returns on rank 0 and every other rank alike."""
+    for the vectorized network's regimes), validating on ``val_set`` after every epoch. Returns on rank 0
+    and every other rank alike."""
     runtime = init_runtime(config.device)
     try:
         result = _Run(config, runtime, train_set, val_set).fit()
