@@ -41,7 +41,7 @@ class NetworkPlanner:
         from model.networks import prepare_for_inference
         from model.training.checkpoint import config_path, load_checkpoint
 
-        backend = backend or ("onnxruntime" if device == "cpu" else "torch")
+        requested, backend = backend, backend or ("onnxruntime" if device == "cpu" else "torch")
         path = Path(checkpoint) if checkpoint is not None else default_checkpoint_path()
         if not path.is_file() or not config_path(path).is_file():
             raise FileNotFoundError(
@@ -52,6 +52,13 @@ class NetworkPlanner:
             raise ValueError("backend 'onnxruntime' runs on the CPU only; use backend 'torch' for other devices")
         model, info = load_checkpoint(path, device)
         model = prepare_for_inference(model)
+        # A network without a raster (the vectorized planner) plans from the scene and map themselves, in torch.
+        self.needs_raster = bool(getattr(model, "needs_raster", True))
+        if not self.needs_raster:
+            if requested == "onnxruntime":
+                raise ValueError(f"{info.network} runs on backend 'torch' only; its ONNX export is `bcssn-sim export`")
+            backend = "torch"
+        self._model = model
         self._forward = _onnxruntime_forward(model, info.network, path) if backend == "onnxruntime" else _torch_forward(model)
         self.name = info.network
         self.checkpoint = path
@@ -61,6 +68,10 @@ class NetworkPlanner:
         """(B, 12, 3) float64 x_m, y_m, yaw_rad at t = 0.1 .. 1.2 s in each ego frame."""
         if not batch:
             return np.zeros((0, TRAJECTORY_STEPS, 3))
+        if not self.needs_raster:
+            from model.networks.vectorized import plan_scenes
+
+            return plan_scenes(self._model, [i.scene for i in batch], [i.road_map for i in batch]).astype(np.float64)
         return np.asarray(self._forward(stacked_rasters(batch, type(self).__name__)), dtype=np.float64)
 
 
