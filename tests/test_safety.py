@@ -89,3 +89,19 @@ def test_the_server_says_in_each_action_what_the_layer_did(tmp_path):
     assert verdicts[0].safety.action == "passed" and verdicts[0].controls.brake_force_n == 0.0
     assert verdicts[1].safety.action == "replaced" and verdicts[1].safety.reason == "collision"
     assert verdicts[1].controls.brake_force_n > 0.0
+
+
+def test_demo_with_safety_counts_the_interventions_per_1000_miles(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    path = tmp_path / "result.json"
+    done = subprocess.run([sys.executable, "-m", "bcssn_sim.cli", "demo", "--planner", "constant-velocity", "--safety",
+                           "--scenario", "lead_brake", "--episodes", "2", "--worlds", "1", "--no-record",
+                           "--json", str(path)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(path.read_text())
+    assert result["planner"] == "constant-velocity+safety"
+    assert sum(e["interventions"] for e in result["episodes"]) == result["interventions_per_1000_miles"]["count"] > 0
+    assert result["collisions_per_1000_miles"]["total"]["count"] == 0, "constant velocity alone hits the braking lead"

@@ -34,21 +34,23 @@ class EpisodeHooks(Protocol):
 
 
 def run_episode(world: MockWorld, world_id: str, act: Act, hooks: EpisodeHooks | None = None) -> EpisodeMetrics:
-    """Step a reset world until done; the metrics carry each ``act`` round trip in ms."""
+    """Step a reset world until done; the metrics carry each ``act`` round trip in ms, and how many plans the
+    server's safety layer replaced."""
     if hooks is not None:
         hooks.start(world)
-    latencies_ms = []
+    latencies_ms, interventions = [], 0
     while not world.done:
         observation = world.observation(world_id)
         start = time.perf_counter()
         action = act(observation)
         latencies_ms.append(1000.0 * (time.perf_counter() - start))
+        interventions += action.safety is not None and action.safety.action == "replaced"
         world.apply(action)
         if hooks is not None:
             hooks.after_step(world)
     if hooks is not None:
         hooks.finish(world)
-    return world.episode_metrics.model_copy(update={"step_latency_ms": latencies_ms})
+    return world.episode_metrics.model_copy(update={"step_latency_ms": latencies_ms, "interventions": interventions})
 
 
 def plan_action(planner: Planner, observation: Observation, road_map: RoadMap) -> Action:

@@ -22,6 +22,7 @@ class EpisodeOutcome(BaseModel):
     steps: int = Field(ge=0)
     miles: float = Field(ge=0)
     collisions: dict[CollisionType, int] = Field(default_factory=no_collisions)
+    interventions: int = Field(0, ge=0, description="steps whose plan the server's safety layer replaced")
 
 
 class EpisodeMetrics(EpisodeOutcome):

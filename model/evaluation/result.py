@@ -82,6 +82,8 @@ class EvalResult(BaseModel):
     steps: int = Field(ge=0)
     miles: float = Field(ge=0)
     collisions_per_1000_miles: CollisionRates
+    interventions_per_1000_miles: RatePer1000Miles | None = Field(
+        None, description="plans the server's safety layer replaced (0 where it never had to, or runs none)")
     latency_ms: LatencySummary
     batching: Batching | None = None
     displacement: DisplacementSummary | None = None
@@ -94,6 +96,8 @@ class EvalResult(BaseModel):
         return cls(planner=planner, run=run, episodes=[e.outcome() for e in ordered],
                    steps=sum(e.steps for e in ordered), miles=sum(e.miles for e in ordered),
                    collisions_per_1000_miles=CollisionRates.of(ordered),
+                   interventions_per_1000_miles=RatePer1000Miles.of(sum(e.interventions for e in ordered),
+                                                                    sum(e.miles for e in ordered)),
                    latency_ms=LatencySummary.of([ms for e in ordered for ms in e.step_latency_ms]), **fields)
 
     @property

@@ -27,6 +27,10 @@ def format_table(result: EvalResult) -> str:
         interval = "-" if rate.ci95_low is None else f"[{rate.ci95_low:.1f}, {rate.ci95_high:.1f}]"
         per_1000 = "-" if rate.per_1000_miles is None else f"{rate.per_1000_miles:.1f}"
         lines.append(f"{column:<12}{rate.count:>7}{rate.miles:>10.3f}{per_1000:>13}{interval:>26}")
+    safety = result.interventions_per_1000_miles
+    if safety is not None and safety.count and safety.per_1000_miles is not None:
+        lines.append(f"{'interventions':<12}{safety.count:>7}{safety.miles:>10.3f}{safety.per_1000_miles:>13.1f}"
+                     f"{f'[{safety.ci95_low:.1f}, {safety.ci95_high:.1f}]':>26}  (plans the safety layer replaced)")
     if result.missing_episodes:
         lines.append(f"MISSING episodes (no world finished them): {result.missing_episodes}")
     if result.rerun_episodes:
