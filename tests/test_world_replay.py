@@ -19,7 +19,7 @@ from server.settings import ServerSettings
 from unity_protocol.messages import Action, Controls, WorldHello
 from world.loop import plan_action, run_episode, run_local_episode
 from world.recording import EpisodeRecorder
-from world.replay import ReplayError, ReplayWorld, parse_scenes, poisson_interval, replay_scenes, summarize
+from world.replay import ReplayError, ReplayWorld, parse_scenes, replay_scenes, summarize
 from world.sim import MockWorld
 
 
@@ -122,12 +122,6 @@ def test_bad_scene_choices_are_refused(sample):
             parse_scenes(text, 5)
     with pytest.raises(ReplayError, match="not in"):
         ReplayWorld(sample).reset(1, 0)
-
-
-def test_poisson_interval_is_garwoods():
-    assert poisson_interval(0) == pytest.approx((0.0, 3.6889), abs=1e-4)
-    assert poisson_interval(1) == pytest.approx((0.0253, 5.5716), abs=1e-4)
-    assert poisson_interval(10) == pytest.approx((4.7954, 18.3904), abs=1e-4)
 
 
 @pytest.mark.timeout(120)

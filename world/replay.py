@@ -27,14 +27,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydantic import BaseModel, Field
-from scipy.stats import chi2
 
 from bridge.convert import agents_from_scene, ego_state_from_scene, map_message_from_road_map
 from model.data.l5kit_zarr import L5kitZarr
 from model.scene import RoadMap, SceneFrame, wrap_angle
 from unity_protocol.messages import MAX_SPEED_MPS, Action, CollisionEvent, CollisionType, MapMessage, Observation
 from world.collisions import detect_collisions
-from world.metrics import METRES_PER_MILE, EpisodeMetrics, miles_driven
+from model.evaluation.episodes import METRES_PER_MILE, EpisodeMetrics, miles_driven
+from model.evaluation.intervals import garwood_interval
 
 DT_S = 0.1
 REFERENCE_SCENE_FRACTION = 0.8  # l5kit's DistanceToRefTrajectoryMetric default
@@ -42,7 +42,6 @@ MAX_DISPLACEMENT_ERROR_M = 30.0  # l5kit's closed-loop examples' RangeValidator 
 MAX_DISTANCE_TO_REFERENCE_M = 4.0
 VALIDATORS: tuple[str, ...] = ("displacement_error_l2", "distance_ref_trajectory",
                                "collision_front", "collision_side", "collision_rear")
-POISSON_LEVEL = 0.95
 
 
 class ReplayError(ValueError):
@@ -201,13 +200,6 @@ class ReplayWorld:
                                   left_map_at_step=self.left_map_at_step)
 
 
-def poisson_interval(count: int, level: float = POISSON_LEVEL) -> tuple[float, float]:
-    """Exact (Garwood) two-sided interval of a Poisson mean from an observed ``count``."""
-    alpha = 1.0 - level
-    low = 0.0 if count == 0 else chi2.ppf(alpha / 2, 2 * count) / 2
-    return float(low), float(chi2.ppf(1 - alpha / 2, 2 * count + 2) / 2)
-
-
 class ValidatorRate(BaseModel):
     failed_scenes: int
     per_1000_miles: float
@@ -237,7 +229,7 @@ def summarize(planner: str, scenes: list[ReplaySceneMetrics]) -> ReplaySummary:
     validators = {}
     for name in VALIDATORS:
         count = sum(s.failed[name] for s in scenes)
-        low, high = poisson_interval(count)
+        low, high = garwood_interval(count)
         validators[name] = ValidatorRate(failed_scenes=count, per_1000_miles=count * scale,
                                          interval_per_1000_miles=(low * scale, high * scale))
     return ReplaySummary(planner=planner, scenes=len(scenes), steps=sum(s.steps for s in scenes),
