@@ -41,6 +41,11 @@ def configure_demo(parser: argparse.ArgumentParser) -> None:
 
 def configure_eval(parser: argparse.ArgumentParser) -> None:
     _closed_loop_args(parser, default_episodes=50)
+    parser.add_argument("--replay", type=Path, default=None, metavar="DATA",
+                        help="l5kit's closed-loop protocol instead of the suite: replay the logged scenes of DATA (a "
+                             "zarr or dataset directory) with the planner driving the ego; --json gets the replay "
+                             "summary")
+    parser.add_argument("--scenes", default=":", metavar="A:B", help="with --replay: the scenes to replay (default all)")
     parser.set_defaults(run=_eval)
 
 
@@ -138,8 +143,10 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from server.closed_loop import run_closed_loop
+    from server.closed_loop import run_closed_loop, run_replay
 
+    if args.replay is not None:
+        return run_replay(args)
     return run_closed_loop(args, reference_planner="expert")
 
 

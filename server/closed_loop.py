@@ -118,6 +118,18 @@ class RunConfig:
         return [base + (k < extra) for k in range(self.world_processes)]
 
 
+def run_replay(args: argparse.Namespace) -> int:
+    """``eval --replay``: a server and one replay world (``world --replay``) as two processes over Zenoh."""
+    endpoint = args.listen or free_endpoint()
+    with tempfile.TemporaryDirectory(prefix="bcssn-replay-") as tmp:
+        with serving(server_command(args, endpoint, Path(tmp) / "server.json", None)):
+            command = ["world", "--connect", endpoint, "--replay", str(args.replay), "--scenes", args.scenes,
+                       "--no-progress", *_zenoh_config(args)]
+            if args.json:
+                command += ["--json", str(args.json)]
+            return subprocess.run(cli_command(*command), env=_child_env()).returncode
+
+
 def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> int:
     """Run the episodes; print the table; write ``args.json``. Non-zero when episodes are missing."""
     from model.planners.registry import PlannerLoadError, find_planner

@@ -139,3 +139,16 @@ def test_world_replay_cli_writes_the_summary_and_refuses_bad_data(l5kit_sample_p
     assert "exactly one zarr" in capsys.readouterr().err
     assert main(["world", "--replay", str(l5kit_sample_path), "--scenes", "3:5"]) == 2
     assert "scenes 0..0" in capsys.readouterr().err
+
+
+@pytest.mark.timeout(180)
+def test_eval_replay_runs_l5kits_protocol_on_the_sample(l5kit_sample_path, tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "bcssn_sim.cli", "eval", "--planner", "constant-velocity",
+                           "--replay", str(l5kit_sample_path), "--no-record", "--json", str(tmp_path / "replay.json")],
+                          capture_output=True, text=True, timeout=170)
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((tmp_path / "replay.json").read_text())
+    assert summary["scenes"] == 1 and summary["planner"] == "constant-velocity"
