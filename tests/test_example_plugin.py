@@ -50,5 +50,5 @@ def test_planners_lists_it_and_eval_drives_an_episode_with_it(installed, tmp_pat
                        "--no-record", "--json", str(tmp_path / "eval.json"))
     assert result.returncode == 0, result.stderr[-2000:]
     metrics = json.loads((tmp_path / "eval.json").read_text())
-    assert metrics["planner"] == "my-planner" and metrics["episodes"] == 1 and metrics["steps"] > 100
-    assert metrics["collisions"]["front"] == 0  # its braking rule stops behind the braking leader
+    assert metrics["planner"] == "my-planner" and len(metrics["episodes"]) == 1 and metrics["steps"] > 100
+    assert metrics["collisions_per_1000_miles"]["front"]["count"] == 0  # its rule stops behind the braking leader
