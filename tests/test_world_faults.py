@@ -34,16 +34,16 @@ def kill(process: subprocess.Popen) -> None:
 def test_a_server_killed_mid_episode_and_back_45_s_later_and_the_world_finishes(tmp_path):
     endpoint = free_endpoint()
     server = serve(endpoint)
-    runner = world(endpoint, 3, tmp_path / "world.json", retry_deadline_s=120)
+    runner = world(endpoint, 30, tmp_path / "world.json", retry_deadline_s=120)
     try:
-        time.sleep(4.0)  # well into the first episodes
+        time.sleep(4.0)  # into the schedule: 30 episodes of 150 steps take well over 10 s even on an idle machine
         kill(server)
         time.sleep(45.0)
         assert runner.poll() is None, "the world must wait for its server, not give up"
         server = serve(endpoint)
-        assert runner.wait(timeout=180) == 0, runner.stderr.read()
+        assert runner.wait(timeout=300) == 0, runner.stderr.read()
         summary = json.loads((tmp_path / "world.json").read_text())
-        assert len(summary["episodes"]) == 3
+        assert len(summary["episodes"]) == 30
     finally:
         kill(runner)
         kill(server)
