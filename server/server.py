@@ -287,7 +287,8 @@ class Server:
             self._on_presence(event)
             return None
         if event.kind == "info":
-            return self._on_info(event)
+            self._on_info(event)
+            return None
         world_id = _world_id(event.key)
         message = self._decode(event.payload)
         expected = _EXPECTED[event.kind]
@@ -329,9 +330,8 @@ class Server:
                 raise ProtocolError(ErrorCode.MALFORMED, f"{keys.SERVER_INFO} takes a WorldHello payload, got {hello.kind}",
                                     field="type")
             self._hello(hello, event)
-            return None
-        _reply(event.query, event.key, encode(self.info()))
-        return None
+        else:
+            _reply(event.query, event.key, encode(self.info()))
 
     def _hello(self, hello: WorldHello, event: _Event) -> None:
         self.worlds.register(hello)

@@ -99,7 +99,7 @@ def test_gradient_through_time_reaches_the_first_plan_only_in_urban_driver(recor
     if reaches:
         assert gradient is not None and gradient.abs().sum() > 0
     else:
-        assert gradient is None or gradient.abs().sum() == 0
+        assert gradient is None, "ms-prediction detaches the state: the first plan is not in the last loss's graph"
 
 
 @pytest.mark.parametrize("regime", REGIMES)

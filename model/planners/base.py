@@ -24,6 +24,7 @@ a time, and gives up on a call that exceeds its budget (ServerSettings.planner_b
 of that batch are answered ``planner_timeout``, a wrong shape, NaN or an exception ``planner_failed``.
 """
 
+import os
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -85,3 +86,17 @@ def planning_input(planner: Planner, scene: SceneFrame, road_map: RoadMap,
 
         raster = rasterize(scene, road_map)
     return PlanningInput(scene=scene, road_map=road_map, raster=raster)
+
+
+PLANNER_THREADS_ENV = "BCSSN_PLANNER_THREADS"
+
+
+def planner_threads() -> int | None:
+    """Intra-op threads for a network planner (torch or ONNX Runtime), from ``BCSSN_PLANNER_THREADS`` (``eval`` and ``demo`` set it for
+    their server: the cores the world processes leave); None: the backend's default (all cores)."""
+    value = os.environ.get(PLANNER_THREADS_ENV)
+    if value is None:
+        return None
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"{PLANNER_THREADS_ENV} must be a positive integer, got {value!r}")
+    return int(value)

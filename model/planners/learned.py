@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from model.planners.base import TRAJECTORY_STEPS, PlanningInput
+from model.planners.base import TRAJECTORY_STEPS, PlanningInput, planner_threads
 from model.raster import DEFAULT_CONFIG, NUM_CHANNELS
 
 if TYPE_CHECKING:  # torch is imported when a planner is built, so importing this module stays cheap
@@ -73,20 +73,6 @@ class NetworkPlanner:
 
             return plan_scenes(self._model, [i.scene for i in batch], [i.road_map for i in batch]).astype(np.float64)
         return np.asarray(self._forward(stacked_rasters(batch, type(self).__name__)), dtype=np.float64)
-
-
-PLANNER_THREADS_ENV = "BCSSN_PLANNER_THREADS"
-
-
-def planner_threads() -> int | None:
-    """Intra-op threads for the network, from ``BCSSN_PLANNER_THREADS`` (``eval`` and ``demo`` set it for
-    their server: the cores the world processes leave); None: the backend's default (all cores)."""
-    value = os.environ.get(PLANNER_THREADS_ENV)
-    if value is None:
-        return None
-    if not value.isdigit() or int(value) < 1:
-        raise ValueError(f"{PLANNER_THREADS_ENV} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 def _torch_forward(model: "nn.Module") -> Forward:

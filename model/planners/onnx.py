@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.planners.base import TRAJECTORY_STEPS, PlanningInput
+from model.planners.base import TRAJECTORY_STEPS, PlanningInput, planner_threads
 from model.planners.learned import Forward, stacked_rasters
 from model.raster import DEFAULT_CONFIG, NUM_CHANNELS
 
@@ -117,7 +117,7 @@ class OnnxRasterPlanner:
 
     def __init__(self, path: Path | str) -> None:
         self.path = Path(path)
-        self._forward = onnx_forward(self.path)
+        self._forward = onnx_forward(self.path, threads=planner_threads())
         self.name = f"onnx:{self.path.stem}"
 
     def plan(self, batch: list[PlanningInput]) -> np.ndarray:
