@@ -27,34 +27,16 @@ T = TypeVar("T")
 
 def _world_worker(endpoint: str, world_id: str, seconds: float, start_at: float, out: "mp.Queue") -> None:
     from bridge.client import WorldClient
-    from unity_protocol.messages import EgoState, Lane, MapMessage, Observation, WorldHello
+    from unity_protocol.messages import WorldHello
+    from world.probe import probe_map, probe_observation
 
-    road = MapMessage(
-        world_id=world_id,
-        episode_id=0,
-        route=["a"],
-        lanes=[
-            Lane(
-                lane_id="a",
-                centerline=[(-10.0, 0.0), (5000.0, 0.0)],
-                left_boundary=[(-10.0, 1.75), (5000.0, 1.75)],
-                right_boundary=[(-10.0, -1.75), (5000.0, -1.75)],
-            )
-        ],
-    )
     latencies = []
     with WorldClient(WorldHello(world_id=world_id), connect=[endpoint]) as client:
-        client.send_map(road)
+        client.send_map(probe_map(world_id))
         time.sleep(max(0.0, start_at - time.time()))
         stop_at, step = time.time() + seconds, 0
         while time.time() < stop_at:
-            obs = Observation(
-                world_id=world_id,
-                episode_id=0,
-                step=step,
-                sim_time_s=0.1 * step,
-                ego=EgoState(x_m=1.0 * step, y_m=0.0, yaw_rad=0.0, vx_mps=10.0, vy_mps=0.0),
-            )
+            obs = probe_observation(world_id, step)
             started = time.perf_counter()
             client.step(obs)
             latencies.append((time.perf_counter() - started) * 1e3)

@@ -27,33 +27,8 @@ from server.closed_loop import constant_velocity_serve_command, free_endpoint, s
 from unity_protocol import keys  # noqa: E402
 from unity_protocol.codec import decode, encode  # noqa: E402
 from unity_protocol.fuzz import CATEGORIES, cases  # noqa: E402
-from unity_protocol.messages import EgoState, ErrorMessage, Lane, MapMessage, Observation, WorldHello  # noqa: E402
-
-
-def straight_map(world_id: str) -> MapMessage:
-    return MapMessage(
-        world_id=world_id,
-        episode_id=0,
-        route=["a"],
-        lanes=[
-            Lane(
-                lane_id="a",
-                centerline=[(-50.0, 0.0), (1e5, 0.0)],
-                left_boundary=[(-50.0, 1.75), (1e5, 1.75)],
-                right_boundary=[(-50.0, -1.75), (1e5, -1.75)],
-            )
-        ],
-    )
-
-
-def observation(world_id: str, step: int) -> Observation:
-    return Observation(
-        world_id=world_id,
-        episode_id=0,
-        step=step,
-        sim_time_s=0.1 * step,
-        ego=EgoState(x_m=step * 1.0, y_m=0.0, yaw_rad=0.0, vx_mps=10.0, vy_mps=0.0),
-    )
+from unity_protocol.messages import ErrorMessage, WorldHello  # noqa: E402
+from world.probe import probe_map, probe_observation  # noqa: E402
 
 
 def rss_mb(pid: int) -> float:
@@ -71,12 +46,12 @@ class SteppingWorld(threading.Thread):
 
     def run(self) -> None:
         with WorldClient(WorldHello(world_id="bystander"), connect=[self.endpoint]) as world:
-            world.send_map(straight_map("bystander"))
+            world.send_map(probe_map("bystander"))
             step = 0
             while not self.halt.is_set():
                 started = time.perf_counter()
                 try:
-                    world.step(observation("bystander", step))
+                    world.step(probe_observation("bystander", step))
                 except Exception:  # noqa: BLE001 - counted: a bench reports, it does not stop
                     self.failures += 1
                 self.samples.append((time.monotonic(), (time.perf_counter() - started) * 1e3))
@@ -96,7 +71,7 @@ def fuzz(endpoint: str, per_category: int, seed: int, timeout_s: float) -> dict[
     results: dict[str, dict[str, int]] = {name: {} for name in CATEGORIES}
     try:
         for leaf in ("hello", "map"):
-            message = WorldHello(world_id="fuzz") if leaf == "hello" else straight_map("fuzz")
+            message = WorldHello(world_id="fuzz") if leaf == "hello" else probe_map("fuzz")
             list(session.get(keys.scoped("fuzz", None, leaf), payload=encode(message), timeout=timeout_s))
         for case in cases(per_category, "fuzz", seed):
             key = keys.SERVER_INFO if case.leaf == "info" else keys.scoped(case.world_id, None, case.leaf)

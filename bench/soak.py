@@ -21,13 +21,14 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from bench.fuzz_server import observation, rss_mb, straight_map  # noqa: E402
+from bench.fuzz_server import rss_mb  # noqa: E402
 from bridge.client import WorldClient, discover_servers  # noqa: E402
 from bridge.session import open_session  # noqa: E402
 from server.closed_loop import constant_velocity_serve_command, free_endpoint, start_server  # noqa: E402
 from unity_protocol.codec import decode  # noqa: E402
 from unity_protocol.errors import ProtocolError  # noqa: E402
 from unity_protocol.messages import WorldHello  # noqa: E402
+from world.probe import probe_map, probe_observation  # noqa: E402
 
 
 class Tally:
@@ -51,13 +52,13 @@ def world_slot(slot: int, endpoint: str, until: float, tally: Tally, seed: int, 
         generation += 1
         try:
             with WorldClient(WorldHello(world_id=world_id), connect=[endpoint], reconnect_deadline_s=30.0) as world:
-                world.send_map(straight_map(world_id))
+                world.send_map(probe_map(world_id))
                 for step in range(rng.randrange(50, 400)):
                     if time.monotonic() >= until:
                         break
                     started = time.perf_counter()
                     try:
-                        world.step(observation(world_id, step))
+                        world.step(probe_observation(world_id, step))
                     except ProtocolError:
                         tally.add(refused=1)
                     latency = (time.perf_counter() - started) * 1e3

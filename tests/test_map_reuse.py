@@ -9,10 +9,10 @@ from model.planners.registry import make_planner
 from server.closed_loop import free_endpoint
 from server.server import Server
 from server.settings import ServerSettings
-from tests.test_server import observation, straight_map
 from unity_protocol.codec import decode, encode, map_content_hash
 from unity_protocol.errors import ErrorCode, ProtocolError
 from unity_protocol.messages import Action, MapMessage, WorldHello
+from world.probe import probe_map, probe_observation
 from world.sim import MockWorld
 
 
@@ -25,12 +25,12 @@ def server():
 
 
 def hashed(world_id: str, episode_id: int) -> MapMessage:
-    message = straight_map(world_id, episode_id)
+    message = probe_map(world_id, episode_id)
     return message.model_copy(update={"map_hash": map_content_hash(message)})
 
 
 def test_the_digest_covers_the_roads_not_the_ids():
-    a, b = straight_map("w", 0), straight_map("other", 7).model_copy(update={"scenario": "x", "seed": 3})
+    a, b = probe_map("w", 0), probe_map("other", 7).model_copy(update={"scenario": "x", "seed": 3})
     assert map_content_hash(a) == map_content_hash(b)
     moved = a.model_copy(update={"route": []})
     assert map_content_hash(moved) != map_content_hash(a)
@@ -38,7 +38,7 @@ def test_the_digest_covers_the_roads_not_the_ids():
 
 def test_a_reference_carries_no_roads():
     with pytest.raises(ProtocolError) as refused:
-        decode(encode(straight_map("w").model_copy(update={"same_map_as": "0" * 32})))
+        decode(encode(probe_map("w").model_copy(update={"same_map_as": "0" * 32})))
     assert refused.value.code == ErrorCode.INVALID
 
 
@@ -47,10 +47,10 @@ def test_a_second_episode_on_the_same_roads_is_sent_as_a_reference_and_planned_o
     with WorldClient(WorldHello(world_id="w"), connect=[endpoint], reconnect_deadline_s=20.0) as client:
         assert "map-reuse" in client.server_info.capabilities
         client.send_map(hashed("w", 0))
-        assert isinstance(client.step(observation("w", 0, episode_id=0)), Action)
+        assert isinstance(client.step(probe_observation("w", 0, episode_id=0)), Action)
         assert client._map_on_wire(hashed("w", 1)).same_map_as == hashed("w", 1).map_hash  # what goes next
         client.send_map(hashed("w", 1))
-        action = client.step(observation("w", 0, episode_id=1))
+        action = client.step(probe_observation("w", 0, episode_id=1))
         assert action.episode_id == 1
         state = running.worlds.get("w")
         assert state.road_maps[1] is state.road_maps[0]  # one decoded map for both episodes
@@ -66,7 +66,7 @@ def test_a_reference_the_server_forgot_is_refused_and_the_whole_map_follows(serv
             client._request("map", reference, type(client.server_info))
         assert (refused.value.code, refused.value.field) == (ErrorCode.NO_MAP, "same_map_as")
         client.send_map(hashed("w", 1))  # the reference is refused again; the client sends the whole map
-        assert client.step(observation("w", 0, episode_id=1)).episode_id == 1
+        assert client.step(probe_observation("w", 0, episode_id=1)).episode_id == 1
         assert running.worlds.get("w").road_maps[1].lane_ids == ("a",)
 
 
@@ -92,7 +92,7 @@ def test_worlds_on_one_town_share_one_verified_map_and_a_false_digest_is_refused
         a.send_map(hashed("a", 0))
         b.send_map(hashed("b", 0))
         assert running.worlds.get("a").road_maps[0] is running.worlds.get("b").road_maps[0]
-        false = straight_map("b", 1).model_copy(update={"map_hash": "f" * 32})
+        false = probe_map("b", 1).model_copy(update={"map_hash": "f" * 32})
         with pytest.raises(ProtocolError) as refused:
             b.send_map(false)
         assert (refused.value.code, refused.value.field) == (ErrorCode.INVALID, "map_hash")

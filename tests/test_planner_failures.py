@@ -13,7 +13,7 @@ from pathlib import Path
 
 import broken_planners
 import pytest
-from test_server import client, observation, straight_map, wait_until
+from test_server import client, wait_until
 from test_unity_reference_client import straight_road, unity_world
 
 from model.planners.registry import make_planner
@@ -22,6 +22,7 @@ from server.server import Server
 from server.settings import ServerSettings, is_ready_line
 from unity_protocol.errors import ErrorCode, ProtocolError
 from unity_protocol.messages import Action
+from world.probe import probe_map, probe_observation
 
 TESTS_DIR = Path(__file__).resolve().parent
 GOOD_SPEED_MPS = 10.0
@@ -40,7 +41,7 @@ def serve(endpoint: str, factory: str, budget_ms: float = 2000.0) -> Server:
 
 def refusal(world, step: int, speed_mps: float) -> ProtocolError:
     with pytest.raises(ProtocolError) as refused:
-        world.step(observation(world.world_id, step, speed_mps))
+        world.step(probe_observation(world.world_id, step, speed_mps))
     return refused.value
 
 
@@ -61,14 +62,14 @@ def test_a_failing_plan_is_refused_typed_and_everyone_is_served_after(endpoint, 
     caplog.set_level(logging.WARNING)
     with serve(endpoint, factory) as server, client(endpoint, "good") as good, client(endpoint, "bad") as bad:
         for world in (good, bad):
-            world.send_map(straight_map(world.world_id))
-        assert isinstance(good.step(observation("good", 0, GOOD_SPEED_MPS)), Action)
+            world.send_map(probe_map(world.world_id))
+        assert isinstance(good.step(probe_observation("good", 0, GOOD_SPEED_MPS)), Action)
         error = refusal(bad, 0, BAD_SPEED_MPS)
         assert error.code == ErrorCode.PLANNER_FAILED
         assert f"planner {planner!r} {reason}" in error.message
         assert wait_until(lambda: any(e.code == ErrorCode.PLANNER_FAILED for e in bad.errors))  # on its error key too
-        assert isinstance(good.step(observation("good", 1, GOOD_SPEED_MPS)), Action)
-        assert isinstance(bad.step(observation("bad", 1, GOOD_SPEED_MPS)), Action)
+        assert isinstance(good.step(probe_observation("good", 1, GOOD_SPEED_MPS)), Action)
+        assert isinstance(bad.step(probe_observation("bad", 1, GOOD_SPEED_MPS)), Action)
         assert server.worlds.get("bad").errors == 1
     lines = planner_log_lines(caplog, planner)
     assert len(lines) == 1 and reason in lines[0].getMessage()
@@ -81,8 +82,8 @@ def test_a_plan_over_budget_is_a_timeout_and_the_server_answers_while_it_runs(en
     try:
         with serve(endpoint, "slow", budget_ms=300.0), client(endpoint, "good") as good, client(endpoint, "bad") as bad:
             for world in (good, bad):
-                world.send_map(straight_map(world.world_id))
-            assert isinstance(good.step(observation("good", 0, GOOD_SPEED_MPS)), Action)
+                world.send_map(probe_map(world.world_id))
+            assert isinstance(good.step(probe_observation("good", 0, GOOD_SPEED_MPS)), Action)
             error = refusal(bad, 0, BAD_SPEED_MPS)
             assert error.code == ErrorCode.PLANNER_TIMEOUT
             assert "planner 'broken-slow' took longer than its 300 ms budget for a batch of 1" in error.message
@@ -98,7 +99,7 @@ def test_a_plan_over_budget_is_a_timeout_and_the_server_answers_while_it_runs(en
 
 def _served(world, step: int) -> bool:
     try:
-        return isinstance(world.step(observation(world.world_id, step, GOOD_SPEED_MPS)), Action)
+        return isinstance(world.step(probe_observation(world.world_id, step, GOOD_SPEED_MPS)), Action)
     except ProtocolError as exc:
         assert exc.code == ErrorCode.PLANNER_TIMEOUT
         return False
@@ -137,9 +138,9 @@ def test_bcssn_sim_serve_with_a_failing_module_planner_logs_one_line(endpoint, t
     try:
         assert is_ready_line(server.stdout.readline()), stderr_path.read_text()
         with client(endpoint, "cli-world") as world:
-            world.send_map(straight_map("cli-world"))
+            world.send_map(probe_map("cli-world"))
             assert refusal(world, 0, BAD_SPEED_MPS).code == ErrorCode.PLANNER_FAILED
-            assert isinstance(world.step(observation("cli-world", 1, GOOD_SPEED_MPS)), Action)
+            assert isinstance(world.step(probe_observation("cli-world", 1, GOOD_SPEED_MPS)), Action)
     finally:
         server.send_signal(signal.SIGINT)
         assert server.wait(timeout=30) == 0

@@ -110,8 +110,8 @@ def test_the_feasibility_check_takes_the_worlds_own_vehicle():
 
 def test_the_servers_pipeline_hands_the_layer_the_vehicle_of_the_worlds_hello():
     from server.pipeline import PlanningPipeline, StepRequest
-    from tests.test_server import straight_map
     from unity_protocol.messages import EgoState, Observation
+    from world.probe import probe_map
 
     class Arc:  # a planner that always turns on a 7 m circle
         name, needs_raster = "arc", False
@@ -121,7 +121,7 @@ def test_the_servers_pipeline_hands_the_layer_the_vehicle_of_the_worlds_hello():
 
     from bridge.convert import road_map_from_message
 
-    road_map = road_map_from_message(straight_map("w"))
+    road_map = road_map_from_message(probe_map("w"))
     observation = Observation(
         world_id="w",
         episode_id=0,
@@ -184,8 +184,8 @@ def test_the_server_says_in_each_action_what_the_layer_did(tmp_path):
     from server.closed_loop import free_endpoint
     from server.server import Server
     from server.settings import ServerSettings
-    from tests.test_server import straight_map
     from unity_protocol.messages import AgentBox, EgoState, Observation, WorldHello
+    from world.probe import probe_map
 
     endpoint = free_endpoint()
     planner = make_planner("constant-velocity", safety=True)
@@ -194,7 +194,7 @@ def test_the_server_says_in_each_action_what_the_layer_did(tmp_path):
         Server(ServerSettings(listen=[endpoint]), planner),
         WorldClient(WorldHello(world_id="careful"), connect=[endpoint]) as world,
     ):
-        world.send_map(straight_map("careful"))
+        world.send_map(probe_map("careful"))
         verdicts = []
         for gap_m in (200.0, 15.0):  # a stopped car far ahead, then close ahead
             observation = Observation(

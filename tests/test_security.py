@@ -14,11 +14,12 @@ from server.closed_loop import free_endpoint
 from server.security import client_config, write_secure_setup
 from server.server import Server
 from server.settings import ServerSettings
-from tests.test_server import observation, straight_map, wait_until
+from tests.test_server import wait_until
 from unity_protocol import keys
 from unity_protocol.codec import encode
 from unity_protocol.golden import golden_messages
 from unity_protocol.messages import WorldHello
+from world.probe import probe_map, probe_observation
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed for the throwaway PKI")
 
@@ -44,9 +45,9 @@ def world(files, config: str, world_id: str) -> WorldClient:
 def test_world_a_runs_its_episode_over_tls_with_its_credentials(setup):
     _, files, server = setup
     with world(files, "A", "A") as client:
-        client.send_map(straight_map("A"))
+        client.send_map(probe_map("A"))
         for step in range(5):
-            assert client.step(observation("A", step)).step == step
+            assert client.step(probe_observation("A", step)).step == step
     assert server.stats().steps_by_world["A"] == 5
 
 
@@ -64,13 +65,13 @@ def test_without_credentials_no_session_opens_and_no_hello_is_answered(setup, tm
 def test_world_a_credentials_cannot_step_or_steer_world_b(setup):
     _, files, server = setup
     with world(files, "B", "B") as victim:
-        victim.send_map(straight_map("B"))
+        victim.send_map(probe_map("B"))
         with pytest.raises(ServerUnavailable):  # A's hello for B never reaches the server
             world(files, "A", "B").connect()
         session = open_session("client", config_file=files["A"])
         try:
             nothing = list(
-                session.get(keys.step("B", server.server_id), payload=encode(observation("B", 0)), timeout=2.0)
+                session.get(keys.step("B", server.server_id), payload=encode(probe_observation("B", 0)), timeout=2.0)
             )
             assert [r for r in nothing if r.ok is not None] == []
             forged = golden_messages()["action"].model_copy(update={"world_id": "B"})
@@ -78,5 +79,5 @@ def test_world_a_credentials_cannot_step_or_steer_world_b(setup):
             assert not wait_until(lambda: victim.latest_action() is not None, timeout_s=1.0)
         finally:
             session.close()
-        assert victim.step(observation("B", 0)).step == 0
+        assert victim.step(probe_observation("B", 0)).step == 0
     assert server.stats().steps_by_world.get("B") == 1

@@ -19,41 +19,11 @@ from unity_protocol.codec import MAGIC, decode, encode
 from unity_protocol.errors import ErrorCode, ProtocolError
 from unity_protocol.messages import (
     Action,
-    EgoState,
     ErrorMessage,
-    Lane,
-    MapMessage,
-    Observation,
     ServerInfo,
     WorldHello,
 )
-
-
-def straight_map(world_id: str, episode_id: int = 0) -> MapMessage:
-    return MapMessage(
-        world_id=world_id,
-        episode_id=episode_id,
-        route=["a"],
-        lanes=[
-            Lane(
-                lane_id="a",
-                centerline=[(-50.0, 0.0), (500.0, 0.0)],
-                left_boundary=[(-50.0, 1.75), (500.0, 1.75)],
-                right_boundary=[(-50.0, -1.75), (500.0, -1.75)],
-            )
-        ],
-    )
-
-
-def observation(world_id: str, step: int, speed_mps: float = 10.0, episode_id: int = 0) -> Observation:
-    t = 0.1 * step
-    return Observation(
-        world_id=world_id,
-        episode_id=episode_id,
-        step=step,
-        sim_time_s=t,
-        ego=EgoState(x_m=speed_mps * t, y_m=0.0, yaw_rad=0.0, vx_mps=speed_mps, vy_mps=0.0),
-    )
+from world.probe import probe_map, probe_observation
 
 
 @pytest.fixture
@@ -86,9 +56,9 @@ def wait_until(condition, timeout_s: float = 10.0) -> bool:
 def test_lockstep_steps_return_actions_that_follow_the_plan(server, endpoint):
     with client(endpoint, "w1") as world:
         assert world.server_info.planner == "constant-velocity"
-        world.send_map(straight_map("w1"))
+        world.send_map(probe_map("w1"))
         for step in range(5):
-            action = world.step(observation("w1", step))
+            action = world.step(probe_observation("w1", step))
             assert isinstance(action, Action) and action.step == step
             # constant velocity at 10 m/s: 1 m per 0.1 s, straight ahead, in the ego frame
             assert [round(w.x_m, 6) for w in action.trajectory_ego] == pytest.approx([1.0 * (i + 1) for i in range(12)])
@@ -100,9 +70,9 @@ def test_lockstep_steps_return_actions_that_follow_the_plan(server, endpoint):
 
 def test_streaming_latest_observation_wins_and_actions_come_back(server, endpoint):
     with client(endpoint, "s1", mode="streaming") as world:
-        world.send_map(straight_map("s1"))
+        world.send_map(probe_map("s1"))
         for step in range(3):
-            world.publish(observation("s1", step))
+            world.publish(probe_observation("s1", step))
         assert wait_until(lambda: world.latest_action() is not None and world.latest_action().step == 2)
 
 
@@ -114,9 +84,9 @@ def test_two_worlds_are_served_at_once_in_shared_batches(server, endpoint):
     def drive(world_id: str) -> None:
         try:
             with client(endpoint, world_id) as world:
-                world.send_map(straight_map(world_id))
+                world.send_map(probe_map(world_id))
                 for step in range(40):
-                    assert world.step(observation(world_id, step)).world_id == world_id
+                    assert world.step(probe_observation(world_id, step)).world_id == world_id
         except BaseException as exc:  # reported to the test thread below
             errors.append(exc)
 
@@ -145,15 +115,15 @@ def test_server_restarted_mid_run_and_the_world_carries_on(endpoint, tmp_path):
     first = serve()
     try:
         with client(endpoint, "survivor") as world:
-            world.send_map(straight_map("survivor"))
-            assert world.step(observation("survivor", 0)).step == 0
+            world.send_map(probe_map("survivor"))
+            assert world.step(probe_observation("survivor", 0)).step == 0
             first.kill()
             first.wait()
             second = serve()
             try:
                 # the new server knows neither the world nor its map: the client re-announces both
-                assert world.step(observation("survivor", 1)).step == 1
-                assert world.step(observation("survivor", 2)).step == 2
+                assert world.step(probe_observation("survivor", 1)).step == 1
+                assert world.step(probe_observation("survivor", 2)).step == 2
             finally:
                 second.terminate()
                 assert second.wait(20) == 0, "SIGTERM must shut the server down cleanly"
@@ -168,13 +138,13 @@ def raw_frame(header: dict, tail: bytes = b"") -> bytes:
 
 
 def bad_messages(world_id: str) -> dict[ErrorCode, bytes]:
-    good = json.loads(encode(observation(world_id, 0))[8:].decode())
+    good = json.loads(encode(probe_observation(world_id, 0))[8:].decode())
     nan_body = dict(good["body"], sim_time_s=float("nan"))
     old = dict(good["body"], protocol_version="0.3.0")
     missing = {k: v for k, v in good["body"].items() if k != "ego"}
     return {
         ErrorCode.MALFORMED: b"definitely not a message",
-        ErrorCode.OVERSIZED: encode(observation(world_id, 0)) + b"\x00" * 70_000,
+        ErrorCode.OVERSIZED: encode(probe_observation(world_id, 0)) + b"\x00" * 70_000,
         ErrorCode.VERSION_MISMATCH: raw_frame({"type": "observation", "body": old}),
         ErrorCode.NON_FINITE: raw_frame({"type": "observation", "body": nan_body}),
         ErrorCode.INVALID: raw_frame({"type": "observation", "body": missing}),
@@ -185,8 +155,8 @@ def test_every_bad_message_gets_its_typed_error_while_a_good_world_is_served(end
     settings = ServerSettings(listen=[endpoint], planner="constant-velocity", max_message_bytes=64_000)
     with Server(settings, make_planner("constant-velocity")) as server:
         with client(endpoint, "good") as good, client(endpoint, "bad") as bad:
-            good.send_map(straight_map("good"))
-            bad.send_map(straight_map("bad"))
+            good.send_map(probe_map("good"))
+            bad.send_map(probe_map("bad"))
             session = open_session("client", connect=[endpoint])
             errors_seen: list[ErrorMessage] = []
             sub = session.declare_subscriber(
@@ -202,7 +172,7 @@ def test_every_bad_message_gets_its_typed_error_while_a_good_world_is_served(end
                     assert len(replies) == 1
                     reply = decode(replies[0])
                     assert isinstance(reply, ErrorMessage) and reply.code == code, reply
-                    assert good.step(observation("good", step)).step == step  # the good world is unaffected
+                    assert good.step(probe_observation("good", step)).step == step  # the good world is unaffected
                 # streaming puts are refused on the error key too
                 session.put(keys.observation("bad"), b"garbage")
                 assert wait_until(
@@ -210,22 +180,21 @@ def test_every_bad_message_gets_its_typed_error_while_a_good_world_is_served(end
                 )
                 # wrong world id in the body, observation before hello, unknown map
                 with pytest.raises(ProtocolError) as caught:
-                    bad.step(observation("good", 0))
+                    bad.step(probe_observation("good", 0))
                 assert caught.value.code == ErrorCode.INVALID and caught.value.field == "world_id"
                 with pytest.raises(ProtocolError) as caught:
-                    bad.step(observation("bad", 0, episode_id=9))
+                    bad.step(probe_observation("bad", 0, episode_id=9))
                 assert caught.value.code == ErrorCode.NO_MAP
-                replies = [
-                    decode(r.ok.payload.to_bytes())
-                    for r in session.get(keys.step("stranger"), payload=encode(observation("stranger", 0)), timeout=5)
-                ]
+                payload = encode(probe_observation("stranger", 0))
+                replies = session.get(keys.step("stranger"), payload=payload, timeout=5)
+                replies = [decode(r.ok.payload.to_bytes()) for r in replies]
                 assert replies[0].code == ErrorCode.UNKNOWN_WORLD
                 assert wait_until(lambda: len(errors_seen) >= len(bad_messages("bad")) + 3)
                 assert {e.code for e in errors_seen} >= set(bad_messages("bad"))
             finally:
                 sub.undeclare()
                 session.close()
-            assert good.step(observation("good", 99)).step == 99
+            assert good.step(probe_observation("good", 99)).step == 99
             assert server.worlds.get("bad").errors >= 7
 
 

@@ -14,11 +14,12 @@ from model.planners.registry import make_planner
 from server.closed_loop import free_endpoint
 from server.server import Server
 from server.settings import ServerSettings
-from tests.test_server import observation, straight_map, wait_until
+from tests.test_server import wait_until
 from unity_protocol import keys
 from unity_protocol.codec import MAGIC, decode, encode
 from unity_protocol.errors import ErrorCode, ProtocolError
 from unity_protocol.messages import Action, ErrorMessage, ServerInfo, WorldHello
+from world.probe import probe_map, probe_observation
 
 
 def raw(header: object) -> bytes:
@@ -61,7 +62,7 @@ def good(server, endpoint):
     """A well-behaved world beside the misbehaving one; ``check(step)`` fails if the server stopped serving."""
     world = WorldClient(WorldHello(world_id="good"), connect=[endpoint], reconnect_deadline_s=20.0)
     world.connect()
-    world.send_map(straight_map("good"))
+    world.send_map(probe_map("good"))
     yield world
     world.close()
 
@@ -83,7 +84,7 @@ def replies(session, key: str, payload: bytes | None = None, timeout_s: float = 
 
 def assert_serving(server: Server, good: WorldClient, step: int) -> None:
     assert server.failure is None and server._thread is not None and server._thread.is_alive()
-    assert good.step(observation("good", step)).step == step
+    assert good.step(probe_observation("good", step)).step == step
 
 
 @pytest.mark.parametrize(
@@ -112,9 +113,9 @@ def test_hostile_headers_on_server_info_are_refused_and_the_loop_lives(server, g
 def test_a_hello_in_the_same_batch_as_the_worlds_pending_step(server, good, raw_session):
     hello = WorldHello(world_id="again", instance_id="one")
     assert isinstance(replies(raw_session, keys.hello("again"), encode(hello))[0], ServerInfo)
-    replies(raw_session, keys.map_("again"), encode(straight_map("again")))
+    replies(raw_session, keys.map_("again"), encode(probe_map("again")))
     # the step and a re-announcement arrive within one batch window: the hello drops the world's maps
-    step = raw_session.get(keys.step("again"), payload=encode(observation("again", 0)), timeout=5)
+    step = raw_session.get(keys.step("again"), payload=encode(probe_observation("again", 0)), timeout=5)
     time.sleep(0.05)  # inside the 200 ms window the step opened: it comes first in the batch, the hello after
     rehello = raw_session.get(keys.hello("again"), payload=encode(hello), timeout=5)
     answers = [decode(r.ok.payload.to_bytes()) for r in step if r.ok is not None]
@@ -122,7 +123,7 @@ def test_a_hello_in_the_same_batch_as_the_worlds_pending_step(server, good, raw_
     assert isinstance([decode(r.ok.payload.to_bytes()) for r in rehello][0], ServerInfo)
     assert_serving(server, good, 1)
     # after the re-announcement the world has no map any more, and is told so
-    refused = replies(raw_session, keys.step("again"), encode(observation("again", 1)))[0]
+    refused = replies(raw_session, keys.step("again"), encode(probe_observation("again", 1)))[0]
     assert isinstance(refused, ErrorMessage) and refused.code == ErrorCode.NO_MAP
     assert (refused.episode_id, refused.step, refused.key) == (0, 1, keys.step("again"))
 
@@ -134,8 +135,8 @@ def test_a_liveliness_token_that_vanishes_while_its_step_is_pending(server, good
         assert isinstance(
             replies(session, keys.hello("leaving"), encode(WorldHello(world_id="leaving")))[0], ServerInfo
         )
-        replies(session, keys.map_("leaving"), encode(straight_map("leaving")))
-        step = session.get(keys.step("leaving"), payload=encode(observation("leaving", 0)), timeout=5)
+        replies(session, keys.map_("leaving"), encode(probe_map("leaving")))
+        step = session.get(keys.step("leaving"), payload=encode(probe_observation("leaving", 0)), timeout=5)
         token.undeclare()  # a Unity player stopped mid-step
         list(step)
     finally:
@@ -164,13 +165,13 @@ def test_worlds_on_one_shared_session_come_and_go_alone(endpoint):
             first, second = (WorldClient(WorldHello(world_id=n), shared_session=shared) for n in ("first", "second"))
             for world in (first, second):
                 world.connect()
-                world.send_map(straight_map(world.world_id))
-                assert world.step(observation(world.world_id, 0)).step == 0
+                world.send_map(probe_map(world.world_id))
+                assert world.step(probe_observation(world.world_id, 0)).step == 0
             session = shared.get()
             first.close()
             assert wait_until(lambda: "first" not in server.worlds)
             assert "second" in server.worlds and shared.get() is session
-            assert second.step(observation("second", 1)).step == 1
+            assert second.step(probe_observation("second", 1)).step == 1
             second.close()
             assert wait_until(lambda: len(server.worlds) == 0)
     finally:
@@ -196,14 +197,14 @@ def test_a_world_with_a_token_is_kept_past_the_idle_timeout(endpoint):
         with WorldClient(WorldHello(world_id="patient"), connect=[endpoint]) as world:
             time.sleep(2.0)
             assert "patient" in server.worlds
-            world.send_map(straight_map("patient"))
-            assert world.step(observation("patient", 0)).step == 0
+            world.send_map(probe_map("patient"))
+            assert world.step(probe_observation("patient", 0)).step == 0
     finally:
         server.stop()
 
 
 def body(**overrides) -> dict:
-    base = json.loads(encode(observation("good", 7))[8:].decode())
+    base = json.loads(encode(probe_observation("good", 7))[8:].decode())
     base["body"].update(overrides)
     return base
 
@@ -250,7 +251,7 @@ def test_values_that_were_coerced_or_unbounded_are_refused_naming_the_field(
 
 
 def test_an_invalid_world_id_in_the_key_is_invalid_not_internal(server, raw_session):
-    refused = replies(raw_session, "bcssn/v1/world/a b/step", encode(observation("good", 0)))[0]
+    refused = replies(raw_session, "bcssn/v1/world/a b/step", encode(probe_observation("good", 0)))[0]
     assert refused.code == ErrorCode.INVALID and refused.field == "world_id"
 
 
@@ -269,7 +270,7 @@ def test_a_loop_that_fails_anyway_stops_the_server_instead_of_living_on_deaf(end
 
 def test_a_refusal_tells_the_world_which_request_it_answers(server, good, raw_session):
     with pytest.raises(ProtocolError) as caught:
-        good.step(observation("good", 3, episode_id=5))
+        good.step(probe_observation("good", 3, episode_id=5))
     assert caught.value.code == ErrorCode.NO_MAP
     assert wait_until(
         lambda: any(
@@ -296,11 +297,11 @@ def test_two_servers_on_one_mesh_each_world_served_by_one_and_moved_when_its_ser
             with WorldClient(
                 WorldHello(world_id=world_id), connect=[endpoint], query_timeout_s=3.0, reconnect_deadline_s=30.0
             ) as world:
-                world.send_map(straight_map(world_id))
+                world.send_map(probe_map(world_id))
                 for step in range(steps_per_world):
                     if step == steps_per_world // 2:
                         halfway.wait()
-                    assert world.step(observation(world_id, step)).step == step
+                    assert world.step(probe_observation(world_id, step)).step == step
                     served_by[world_id].add(world.server_id)
         except BaseException as exc:  # reported to the test thread below
             errors.append(exc)
@@ -342,7 +343,7 @@ def test_a_seeded_fuzz_campaign_is_answered_case_by_case_while_a_world_steps(ser
     from unity_protocol.fuzz import CATEGORIES, cases
 
     assert isinstance(replies(raw_session, keys.hello("fuzz"), encode(WorldHello(world_id="fuzz")))[0], ServerInfo)
-    replies(raw_session, keys.map_("fuzz"), encode(straight_map("fuzz")))
+    replies(raw_session, keys.map_("fuzz"), encode(probe_map("fuzz")))
     server.settings.batch_window_ms = 0.0  # hundreds of queries: no need to wait for company
     answered: dict[str, dict[str, int]] = {name: {} for name in CATEGORIES}
     for i, case in enumerate(cases(40, "fuzz", seed=1)):
