@@ -27,6 +27,7 @@ from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
 from model.evaluation.result import Batching, EvalResult, RunSettings
 from model.evaluation.table import format_table
+from model.planners.base import PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
 from server.settings import is_ready_line
 
 if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run has ended
@@ -148,6 +149,16 @@ class RunConfig:
         if one_world and self.worlds != 1:
             raise ValueError("--record-zarr writes one zarr from one world: use --worlds 1")
         self.planner_threads = args.planner_threads or default_planner_threads(self.world_processes)
+        if args.planner_micro_batch is not None and args.planner_micro_batch < 1:
+            raise ValueError(f"--planner-micro-batch must be >= 1, got {args.planner_micro_batch}")
+        self.planner_micro_batch = args.planner_micro_batch
+
+    def planner_env(self) -> dict[str, str]:
+        """The server's environment for its planner: threads, and the micro-batch where one was asked for."""
+        env = {"OMP_NUM_THREADS": str(self.planner_threads), PLANNER_THREADS_ENV: str(self.planner_threads)}
+        if self.planner_micro_batch is not None:
+            env[PLANNER_MICRO_BATCH_ENV] = str(self.planner_micro_batch)
+        return env
 
     def slots(self) -> list[int]:
         """Worlds per process, as even as possible."""
@@ -190,9 +201,7 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
         stats_path = Path(tmp) / "server.json"
-        server_env = _child_env(
-            OMP_NUM_THREADS=str(config.planner_threads), BCSSN_PLANNER_THREADS=str(config.planner_threads)
-        )
+        server_env = _child_env(**config.planner_env())
         with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
             outcome = _run_worlds(args, config, endpoint)
         wall_s = time.perf_counter() - started

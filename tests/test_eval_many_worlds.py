@@ -105,6 +105,7 @@ def test_the_episodes_of_a_world_process_that_dies_are_rerun_elsewhere_or_report
         (["--miles", "-3"], "--miles must be > 0"),
         (["--worlds", "0"], "--worlds must be >= 1"),
         (["--world-processes", "0"], "--world-processes must be >= 1"),
+        (["--planner-micro-batch", "0"], "--planner-micro-batch must be >= 1"),
         (["--worlds", "2", "--record-zarr", "x.zarr"], "use --worlds 1"),
     ],
 )

@@ -10,7 +10,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 from test_planners import ROUTE_MAP, _scene
 
-from model.planners.base import PlanningInput, planning_input
+from model.planners.base import PLANNER_MICRO_BATCH_ENV, PlanningInput, planner_micro_batch, planning_input
 from model.planners.onnx import OnnxRasterPlanner, OnnxSignatureError
 from model.planners.registry import make_planner
 
@@ -84,6 +84,22 @@ def test_a_fixed_batch_model_is_run_in_chunks_padded_at_the_end(tmp_path):
     rasters = [np.full(RASTER, value, np.float32) for value in (0.25, 0.5, 0.75)]  # exact in float32
     plans = planner.plan(batch_of(rasters))
     np.testing.assert_allclose(plans[:, 0, 0], [3.75, 7.5, 11.25], rtol=1e-6)
+
+
+@pytest.mark.parametrize("micro_batch", ["1", "2", "4", "9"])
+def test_a_batch_runs_in_micro_batches_in_order_and_whole(tmp_path, monkeypatch, micro_batch):
+    monkeypatch.setenv(PLANNER_MICRO_BATCH_ENV, micro_batch)
+    planner = OnnxRasterPlanner(tiny_model(tmp_path / "dynamic.onnx"))
+    values = [0.25 * k for k in range(5)]  # exact in float32; 5 is no multiple of 2 or 4: a partial last chunk
+    plans = planner.plan(batch_of([np.full(RASTER, value, np.float32) for value in values]))
+    np.testing.assert_allclose(plans[:, 0, 0], [15.0 * value for value in values], rtol=1e-6)
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "four", ""])
+def test_a_bad_micro_batch_setting_is_refused_by_name(monkeypatch, value):
+    monkeypatch.setenv(PLANNER_MICRO_BATCH_ENV, value)
+    with pytest.raises(ValueError, match=PLANNER_MICRO_BATCH_ENV):
+        planner_micro_batch()
 
 
 @pytest.mark.parametrize(

@@ -13,6 +13,7 @@ from bcssn_sim.cli.arguments import (
     add_recording_arguments,
     add_zenoh_config_argument,
 )
+from model.planners.base import DEFAULT_MICRO_BATCH
 
 HELP = "start a server and a mock world as two processes, run the scenario suite, print the table"
 
@@ -59,6 +60,14 @@ def add_closed_loop_arguments(parser: argparse.ArgumentParser, default_episodes:
         default=None,
         metavar="T",
         help="the server's torch / ONNX Runtime threads (default: the cores the world processes leave)",
+    )
+    parser.add_argument(
+        "--planner-micro-batch",
+        type=int,
+        default=None,
+        metavar="K",
+        help="a CPU network planner runs each batch of worlds in forward calls of at most K rasters (default "
+        f"{DEFAULT_MICRO_BATCH}: whole batches of 16 to 64 cost more per raster; bench/bench_micro_batch.py)",
     )
     parser.add_argument("--label", default=None, help="row name of this result in `bcssn-sim report`")
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED+i")

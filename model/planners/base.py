@@ -115,3 +115,22 @@ def planner_threads() -> int | None:
     if not value.isdigit() or int(value) < 1:
         raise ValueError(f"{PLANNER_THREADS_ENV} must be a positive integer, got {value!r}")
     return int(value)
+
+
+PLANNER_MICRO_BATCH_ENV = "BCSSN_PLANNER_MICRO_BATCH"
+# On the CPU a raster network's time per sample grows with the batch once its activations leave the caches:
+# BCSSN on ONNX Runtime at one thread, 64 rasters run whole took 1.1x to 3.1x their time in calls of 2, 16
+# rasters 0.9x to 1.3x (three runs on the loaded 2-core machine, the last two bench/bench_micro_batch.py).
+DEFAULT_MICRO_BATCH = 2
+
+
+def planner_micro_batch() -> int:
+    """How many rasters a CPU network planner runs per forward call (a batch is planned in chunks of it),
+    from ``BCSSN_PLANNER_MICRO_BATCH``; default DEFAULT_MICRO_BATCH. ``eval`` and ``demo`` pass their
+    ``--planner-micro-batch`` this way."""
+    value = os.environ.get(PLANNER_MICRO_BATCH_ENV)
+    if value is None:
+        return DEFAULT_MICRO_BATCH
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"{PLANNER_MICRO_BATCH_ENV} must be a positive integer, got {value!r}")
+    return int(value)

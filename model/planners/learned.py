@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from model.planners.base import TRAJECTORY_STEPS, PlanningInput, planner_threads
+from model.planners.base import TRAJECTORY_STEPS, PlanningInput, planner_micro_batch, planner_threads
 from unity_protocol.messages import RASTER_SHAPE
 
 if TYPE_CHECKING:  # torch is imported when a planner is built, so importing this module stays cheap
@@ -33,8 +33,9 @@ class NetworkPlanner:
     ``name`` is the checkpoint's network name (e.g. "bcssn", "resnet50"). The network is put in its
     inference form (BN folded, RepVGG fused) once, at load. ``backend``: "onnxruntime" (the default on the
     CPU: it exports the network at load, a few seconds, and runs BCSSN 2.0x faster than torch channels-last
-    at batch 1 to 4 and 1.35x at batch 16 on one thread, bench/bench_eval.py), or "torch" on ``device`` (a
-    torch device string; the default for any other device).
+    at batch 1 to 4 and 1.35x at batch 16 on one thread, bench/bench_eval.py; a batch runs in chunks of
+    ``planner_micro_batch()``), or "torch" on ``device`` (a torch device string; the default for any other
+    device; whole batches).
     """
 
     needs_raster = True
@@ -146,7 +147,9 @@ def cached_onnx_export(model: "nn.Module", name: str, checkpoint: Path) -> Path:
 def _onnxruntime_forward(model: "nn.Module", name: str, checkpoint: Path) -> Forward:
     from model.planners.onnx import onnx_forward
 
-    return onnx_forward(cached_onnx_export(model, name, checkpoint), threads=planner_threads())
+    return onnx_forward(
+        cached_onnx_export(model, name, checkpoint), threads=planner_threads(), micro_batch=planner_micro_batch()
+    )
 
 
 def stacked_rasters(batch: list[PlanningInput], planner: str) -> np.ndarray:

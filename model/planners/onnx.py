@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from model.planners.base import TRAJECTORY_STEPS, PlanningInput, planner_threads
+from model.planners.base import TRAJECTORY_STEPS, PlanningInput, planner_micro_batch, planner_threads
 from model.planners.learned import Forward, stacked_rasters
 from unity_protocol.messages import RASTER_SHAPE
 
@@ -79,9 +79,11 @@ def _tensor_problems(role: str, arg: "onnxruntime.NodeArg", shapes: tuple[tuple[
     return problems
 
 
-def onnx_forward(path: Path | str, threads: int | None = None) -> Forward:
+def onnx_forward(path: Path | str, threads: int | None = None, micro_batch: int | None = None) -> Forward:
     """A checked ONNX Runtime session on the CPU as a forward function of NHWC raster batches; ``threads``:
-    intra-op threads (None: ONNX Runtime's default, all cores)."""
+    intra-op threads (None: ONNX Runtime's default, all cores); ``micro_batch``: run a batch in chunks of at
+    most this many rasters (None: whole). A model with a fixed batch size runs in chunks of that size,
+    the last one zero-padded."""
     import onnxruntime
 
     path = Path(path)
@@ -95,6 +97,7 @@ def onnx_forward(path: Path | str, threads: int | None = None) -> Forward:
     except Exception as exc:  # ORT's own errors are one type per cause; the user needs the file and the cause
         raise ValueError(f"ONNX Runtime cannot load {path}: {exc}") from exc
     signature = signature_of(session, path)
+    chunk = signature.fixed_batch or micro_batch
 
     def run(images: np.ndarray) -> np.ndarray:
         (output,) = session.run([signature.output_name], {signature.input_name: images})
@@ -104,11 +107,12 @@ def onnx_forward(path: Path | str, threads: int | None = None) -> Forward:
 
     def forward(rasters: np.ndarray) -> np.ndarray:
         images = np.ascontiguousarray(rasters.transpose(0, 3, 1, 2), dtype=np.float32)  # NHWC -> NCHW
-        if signature.fixed_batch is None:
+        if chunk is None or (signature.fixed_batch is None and len(images) <= chunk):
             return run(images)
-        size = signature.fixed_batch
-        chunks = [_padded(images[start : start + size], size) for start in range(0, len(images), size)]
-        return np.concatenate([run(chunk) for chunk in chunks])[: len(images)]
+        parts = [images[start : start + chunk] for start in range(0, len(images), chunk)]
+        if signature.fixed_batch is not None:
+            parts = [_padded(part, chunk) for part in parts]
+        return np.concatenate([run(part) for part in parts])[: len(images)]
 
     return forward
 
@@ -125,7 +129,7 @@ class OnnxRasterPlanner:
 
     def __init__(self, path: Path | str) -> None:
         self.path = Path(path)
-        self._forward = onnx_forward(self.path, threads=planner_threads())
+        self._forward = onnx_forward(self.path, threads=planner_threads(), micro_batch=planner_micro_batch())
         self.name = f"onnx:{self.path.stem}"
 
     def plan(self, batch: list[PlanningInput]) -> np.ndarray:
