@@ -109,12 +109,7 @@ def planner_threads() -> int | None:
 
     ``eval`` and ``demo`` set it for their server: the cores the world processes leave. None: the backend's
     default (all cores)."""
-    value = os.environ.get(PLANNER_THREADS_ENV)
-    if value is None:
-        return None
-    if not value.isdigit() or int(value) < 1:
-        raise ValueError(f"{PLANNER_THREADS_ENV} must be a positive integer, got {value!r}")
-    return int(value)
+    return _positive_int_env(PLANNER_THREADS_ENV)
 
 
 PLANNER_MICRO_BATCH_ENV = "BCSSN_PLANNER_MICRO_BATCH"
@@ -128,9 +123,14 @@ def planner_micro_batch() -> int:
     """How many rasters a CPU network planner runs per forward call (a batch is planned in chunks of it),
     from ``BCSSN_PLANNER_MICRO_BATCH``; default DEFAULT_MICRO_BATCH. ``eval`` and ``demo`` pass their
     ``--planner-micro-batch`` this way."""
-    value = os.environ.get(PLANNER_MICRO_BATCH_ENV)
+    value = _positive_int_env(PLANNER_MICRO_BATCH_ENV)
+    return DEFAULT_MICRO_BATCH if value is None else value
+
+
+def _positive_int_env(name: str) -> int | None:
+    value = os.environ.get(name)
     if value is None:
-        return DEFAULT_MICRO_BATCH
+        return None
     if not value.isdigit() or int(value) < 1:
-        raise ValueError(f"{PLANNER_MICRO_BATCH_ENV} must be a positive integer, got {value!r}")
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
