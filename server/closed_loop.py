@@ -28,6 +28,7 @@ from model.evaluation.episodes import EpisodeMetrics
 from model.evaluation.result import Batching, EvalResult, RunSettings
 from model.evaluation.table import format_table
 from model.planners.base import PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
+from server.children import tied
 from server.settings import is_ready_line
 
 if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run has ended
@@ -184,7 +185,7 @@ def run_replay(args: argparse.Namespace) -> int:
             ]
             if args.json:
                 command += ["--json", str(args.json)]
-            return subprocess.run(cli_command(*command), env=_child_env()).returncode
+            return subprocess.run(tied(cli_command(*command)), env=_child_env()).returncode
 
 
 def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> int:
@@ -257,7 +258,11 @@ def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str) -> D
     world_env = _child_env(OMP_NUM_THREADS="1")
     processes = [
         subprocess.Popen(
-            world_command(args, endpoint, n, k), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=world_env
+            tied(world_command(args, endpoint, n, k)),
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=world_env,
         )
         for k, n in enumerate(config.slots())
     ]
@@ -321,7 +326,8 @@ def serving(command: list[str], env: dict[str, str] | None = None) -> Iterator[s
 def start_server(command: list[str], **popen: Any) -> tuple[subprocess.Popen, str]:
     """Start a ``bcssn-sim serve`` command as a child (``popen``: more Popen arguments) and return it with its
     ready line once it printed it; a server that exits or says anything else first is stopped, and raises."""
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, **popen)
+    # SIGINT on our death: the clean close that writes the recording's footer, as _stop sends.
+    server = subprocess.Popen(tied(command, "INT"), stdout=subprocess.PIPE, text=True, **popen)
     try:
         return server, _wait_ready(server)
     except BaseException:

@@ -6,9 +6,8 @@ than through the wheel's ``rerun`` Python script, which would put a second proce
 
 A web viewer belongs to the process that started it and must not outlive it: ``ViewerProcess`` stops
 it on ``stop()``, at interpreter exit (also after an exception or Ctrl-C), and, through Linux's
-parent-death signal (``setpriv --pdeathsig``, util-linux), when that process is killed. The signal is
-sent when the *thread* that started the child ends, so start viewers from a thread that lives as long
-as they should (the main thread, as ``serve`` and ``replay`` do). A native viewer is a window for a
+parent-death signal (server.children), when that process is killed; start viewers from a thread that lives
+as long as they should (the main thread, as ``serve`` and ``replay`` do). A native viewer is a window for a
 person: it is started detached and stays open.
 
 The web viewer opens the recording only with its gRPC proxy in the URL (``?url=rerun+http://.../proxy``);
@@ -24,13 +23,13 @@ import shutil
 import signal
 import socket
 import subprocess
-import sys
 import time
 import urllib.parse
 from pathlib import Path
 from typing import Literal, get_args
 
 from bridge.endpoints import free_port
+from server.children import tied as tied_to_us
 
 Viewer = Literal["none", "spawn", "web"]
 VIEWERS: tuple[str, ...] = get_args(Viewer)
@@ -87,10 +86,7 @@ class ViewerProcess:
     """
 
     def __init__(self, args: list[str], *, tied: bool = True, show_output: bool = False) -> None:
-        command = [rerun_binary(), *args]
-        setpriv = shutil.which("setpriv") if tied and sys.platform.startswith("linux") else None
-        if setpriv is not None:
-            command = [setpriv, "--pdeathsig", "TERM", "--", *command]
+        command = tied_to_us([rerun_binary(), *args]) if tied else [rerun_binary(), *args]
         self.args = args
         output = None if show_output else subprocess.DEVNULL
         try:

@@ -1,0 +1,36 @@
+"""`eval` and `demo` start a server and world processes: none of them may outlive the command, however it
+ends. Found from outside: an `eval` stopped with SIGTERM left its server running (and planning nothing) for
+good. Processes are found by a marker in their environment (child_processes)."""
+
+import signal
+import subprocess
+import time
+
+import pytest
+from child_processes import marked_env, processes_with, read_line_containing, wait_gone
+
+from server.closed_loop import cli_command
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+def test_an_eval_stopped_mid_run_leaves_no_server_or_world_behind(stop):
+    env, marker = marked_env()
+    command = cli_command(
+        "eval", "--planner", "constant-velocity", "--episodes", "400", "--worlds", "2", "--world-processes", "1",
+        "--no-record",
+    )  # fmt: skip
+    run = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        read_line_containing(run, "bcssn-sim server on", timeout_s=120)
+        deadline = time.monotonic() + 60.0
+        while not processes_with(marker, "bcssn_sim.cli world") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert processes_with(marker, "bcssn_sim.cli world"), "the eval started no world process"
+        run.send_signal(stop)
+        run.wait(timeout=60)
+        assert wait_gone(marker, "bcssn_sim.cli serve", timeout_s=30.0) == []
+        assert wait_gone(marker, "bcssn_sim.cli world", timeout_s=30.0) == []
+    finally:
+        for pid, _ in processes_with(marker):
+            subprocess.run(["kill", "-9", str(pid)], check=False)
