@@ -173,5 +173,10 @@ def test_the_mock_world_brakes_through_planner_failures_and_finishes_its_episode
         timeout=600,
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    steps = json.loads((tmp_path / "m.json").read_text())["steps"]
-    assert f"braked on {{'planner_failed': {steps // broken_planners.FLAKY_PERIOD}}} planner errors" in result.stderr
+    record = json.loads((tmp_path / "m.json").read_text())
+    braked = record["steps"] // broken_planners.FLAKY_PERIOD
+    assert f"braked on {{'planner_failed': {braked}}} planner errors" in result.stderr
+    # The result says it too, per episode and in all, and the table warns: braked steps are not the planner's.
+    assert [episode["braked_steps"] for episode in record["episodes"]] == [braked]
+    assert record["braked_steps"] == braked
+    assert f"{braked} of {record['steps']} steps were braked by the world" in result.stdout

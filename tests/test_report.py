@@ -60,6 +60,17 @@ def test_rows_keep_the_order_show_intervals_and_mark_overlaps():
     assert "lane keeping" not in text
 
 
+def test_a_row_with_braked_steps_says_it_is_not_the_planners_alone():
+    clean = _result("clean", 0, 3.0)
+    braked = _result("braked", 0, 3.0)
+    braked = EvalResult.build(
+        "braked", braked.run, [EpisodeMetrics(**{**e.model_dump(), "braked_steps": 3}) for e in braked.episodes]
+    )
+    assert braked.braked_steps == 30 and clean.braked_steps == 0
+    text = markdown(table([clean, braked]))
+    assert "| clean |" in text and "| braked (NOT the planner's alone: 30 braked steps) |" in text
+
+
 def test_lane_keeping_columns_need_one_probe_per_result():
     results = [_result("expert", 0, 3.0), _result("bcssn", 2, 2.0)]
     text = markdown(table(results, [_probe(-0.65), _probe(-0.02)]))

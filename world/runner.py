@@ -44,7 +44,10 @@ def run_one_episode(
     end. ``client`` must be connected."""
     world.reset(scenario, seed, episode_id)
     client.send_map(world.map_message(client.world_id))
+    braked_before = act.braked.total() if isinstance(act, BrakeOnPlannerError) else 0
     metrics = run_episode(world, client.world_id, act or client.step, recorder)
+    if isinstance(act, BrakeOnPlannerError):
+        metrics = metrics.model_copy(update={"braked_steps": act.braked.total() - braked_before})
     client.end_episode(
         EpisodeEnd(
             world_id=client.world_id,

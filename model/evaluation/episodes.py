@@ -25,6 +25,12 @@ class EpisodeOutcome(BaseModel):
     miles: float = Field(ge=0)
     collisions: dict[CollisionType, int] = Field(default_factory=no_collisions)
     interventions: int = Field(0, ge=0, description="steps whose plan the server's safety layer replaced")
+    braked_steps: int = Field(
+        0,
+        ge=0,
+        description="steps the world braked through because the server's planner failed or overran its budget "
+        "(world.fallback): driving that was not the planner's",
+    )
 
 
 class EpisodeMetrics(EpisodeOutcome):

@@ -83,6 +83,9 @@ class EvalResult(BaseModel):
     )
     missing_episodes: list[int] = Field(default_factory=list, description="episodes that no world could finish")
     episodes_beyond_target: int = Field(0, ge=0, description="finished after the mileage target was met: not counted")
+    braked_steps: int = Field(
+        0, ge=0, description="steps the worlds braked through on planner errors (timeouts, failures): not the planner's"
+    )
     steps: int = Field(ge=0)
     miles: float = Field(ge=0)
     collisions_per_1000_miles: CollisionRates
@@ -103,6 +106,7 @@ class EvalResult(BaseModel):
             run=run,
             episodes=[e.outcome() for e in ordered],
             steps=sum(e.steps for e in ordered),
+            braked_steps=sum(e.braked_steps for e in ordered),
             miles=sum(e.miles for e in ordered),
             collisions_per_1000_miles=CollisionRates.of(ordered),
             interventions_per_1000_miles=RatePer1000Miles.of(

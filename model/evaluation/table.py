@@ -38,6 +38,12 @@ def format_table(result: EvalResult) -> str:
             f"{'interventions':<12}{safety.count:>7}{safety.miles:>10.3f}{safety.per_1000_miles:>13.1f}"
             f"{f'[{safety.ci95_low:.1f}, {safety.ci95_high:.1f}]':>26}  (plans the safety layer replaced)"
         )
+    if result.braked_steps:
+        lines.append(
+            f"WARNING: {result.braked_steps} of {result.steps} steps were braked by the world because the "
+            "server's planner failed or overran its budget (BCSSN_PLANNER_BUDGET_MS; 0: none): that driving was "
+            "not the planner's, so neither are the rates above"
+        )
     if result.missing_episodes:
         lines.append(f"MISSING episodes (no world finished them): {result.missing_episodes}")
     if result.rerun_episodes:
@@ -56,6 +62,7 @@ class TableRow(BaseModel):
     ade_m: float | None
     fde_m: float | None
     latency_ms_p50: float
+    braked_steps: int = 0
     lane_keeping: LaneKeepingResponse | None = None
     total_overlaps_with: list[str]
 
@@ -103,6 +110,7 @@ def table(results: list[EvalResult], lane_keeping: list[LaneKeepingResponse] | N
                 ade_m=None if displacement is None else displacement.ade_m,
                 fde_m=None if displacement is None else displacement.fde_m,
                 latency_ms_p50=result.latency_ms.p50,
+                braked_steps=result.braked_steps,
                 lane_keeping=probe,
                 total_overlaps_with=overlapping,
             )
@@ -129,7 +137,9 @@ def markdown(data: Table) -> str:
     for row in data.rows:
         rates = row.collisions_per_1000_miles
         cells = [
-            row.name,
+            row.name
+            if not row.braked_steps
+            else f"{row.name} (NOT the planner's alone: {row.braked_steps} braked steps)",
             *(_rate_cell(getattr(rates, c)) for c in COLUMNS),
             f"{rates.front.count}/{rates.side.count}/{rates.rear.count}",
             f"{row.miles:.2f}",
