@@ -25,7 +25,7 @@ from bridge.endpoints import free_port
 from model.evaluation.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
 from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
-from model.evaluation.result import Batching, EvalResult, RunSettings
+from model.evaluation.result import Batching, EvalResult, ProgressiveResult, RunSettings
 from model.evaluation.table import format_table
 from model.planners.base import PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
 from server.children import tied
@@ -200,13 +200,6 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         return 2
     endpoint = args.listen or free_endpoint()
     started = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
-        stats_path = Path(tmp) / "server.json"
-        server_env = _child_env(**config.planner_env())
-        with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
-            outcome = _run_worlds(args, config, endpoint)
-        wall_s = time.perf_counter() - started
-        stats = _server_stats(stats_path)
     run = RunSettings(
         scenario=args.scenario,
         seed=args.seed,
@@ -217,12 +210,28 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         ego_model=args.ego_model,
         perception=args.perception,
     )
+    checkpoint = None if args.checkpoint is None else str(args.checkpoint)
+    partial = (
+        None
+        if args.json is None
+        else ProgressiveResult(
+            args.json,
+            lambda episodes: EvalResult.build(args.planner, run, episodes, label=args.label, checkpoint=checkpoint),
+        )
+    )
+    with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
+        stats_path = Path(tmp) / "server.json"
+        server_env = _child_env(**config.planner_env())
+        with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
+            outcome = _run_worlds(args, config, endpoint, partial)
+        wall_s = time.perf_counter() - started
+        stats = _server_stats(stats_path)
     result = EvalResult.build(
         stats.planner if stats else args.planner,
         run,
         outcome.episodes,
         label=args.label,
-        checkpoint=None if args.checkpoint is None else str(args.checkpoint),
+        checkpoint=checkpoint,
         rerun_episodes=outcome.rerun,
         missing_episodes=outcome.missing,
         episodes_beyond_target=outcome.beyond_target,
@@ -254,7 +263,9 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     return 0
 
 
-def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str) -> DispatchOutcome:
+def _run_worlds(
+    args: argparse.Namespace, config: RunConfig, endpoint: str, partial: ProgressiveResult | None
+) -> DispatchOutcome:
     world_env = _child_env(OMP_NUM_THREADS="1")
     processes = [
         subprocess.Popen(
@@ -275,6 +286,8 @@ def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str) -> D
 
     def progress(metrics: EpisodeMetrics) -> None:  # in miles: episodes beyond the target fill the bar, no more
         bar.update(1 if total is not None else min(metrics.miles, bar.total - bar.n))
+        if partial is not None:
+            partial.add(metrics)
 
     try:
         return Dispatcher(processes, config.slots(), config.target, progress).run()

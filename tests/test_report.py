@@ -69,6 +69,8 @@ def test_a_row_with_braked_steps_says_it_is_not_the_planners_alone():
     assert braked.braked_steps == 30 and clean.braked_steps == 0
     text = markdown(table([clean, braked]))
     assert "| clean |" in text and "| braked (NOT the planner's alone: 30 braked steps) |" in text
+    stopped = _result("stopped", 0, 3.0).model_copy(update={"complete": False})
+    assert "| stopped (incomplete run) |" in markdown(table([clean, stopped]))
 
 
 def test_lane_keeping_columns_need_one_probe_per_result():

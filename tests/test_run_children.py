@@ -9,6 +9,8 @@ import time
 import pytest
 from child_processes import marked_env, processes_with, read_line_containing, wait_gone
 
+from model.evaluation.result import EvalResult
+from model.evaluation.table import format_table
 from server.closed_loop import cli_command
 
 
@@ -31,6 +33,36 @@ def test_an_eval_stopped_mid_run_leaves_no_server_or_world_behind(stop):
         run.wait(timeout=60)
         assert wait_gone(marker, "bcssn_sim.cli serve", timeout_s=30.0) == []
         assert wait_gone(marker, "bcssn_sim.cli world", timeout_s=30.0) == []
+    finally:
+        for pid, _ in processes_with(marker):
+            subprocess.run(["kill", "-9", str(pid)], check=False)
+
+
+@pytest.mark.timeout(240)
+def test_a_long_eval_keeps_what_it_finished_readable_while_it_runs_and_after_it_is_killed(tmp_path):
+    """Found from outside: an eval of 100 miles (hours here) that is stopped leaves nothing; the JSON came at
+    the end only. Now the finished prefix of episodes is written as it goes, marked incomplete."""
+    env, marker = marked_env()
+    out = tmp_path / "eval.json"
+    command = cli_command(
+        "eval", "--planner", "constant-velocity", "--episodes", "400", "--worlds", "2", "--world-processes", "1",
+        "--no-record", "--json", str(out),
+    )  # fmt: skip
+    run = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
+    try:
+        deadline = time.monotonic() + 150.0
+        while not out.exists() and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert out.exists(), "no partial result within 150 s"
+        run.send_signal(signal.SIGKILL)
+        run.wait(timeout=60)
+        partial = EvalResult.read(out)
+        assert not partial.complete
+        assert [e.episode_id for e in partial.episodes] == list(range(len(partial.episodes)))
+        assert 0 < len(partial.episodes) < 400 and partial.miles == pytest.approx(
+            sum(e.miles for e in partial.episodes)
+        )
+        assert "INCOMPLETE" in format_table(partial)
     finally:
         for pid, _ in processes_with(marker):
             subprocess.run(["kill", "-9", str(pid)], check=False)

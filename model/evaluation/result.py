@@ -2,7 +2,8 @@
 ``bcssn-sim report`` reads it. Episodes are listed in episode order with their outcomes, so two runs
 can be compared episode by episode; the aggregate is computed from them, never typed in."""
 
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Final, Literal
 
@@ -83,6 +84,11 @@ class EvalResult(BaseModel):
     )
     missing_episodes: list[int] = Field(default_factory=list, description="episodes that no world could finish")
     episodes_beyond_target: int = Field(0, ge=0, description="finished after the mileage target was met: not counted")
+    complete: bool = Field(
+        True,
+        description="False: written while the run went on, so that a run stopped early leaves episodes "
+        "0 .. K-1 that had finished (no server statistics); the run's own end rewrites it complete",
+    )
     braked_steps: int = Field(
         0, ge=0, description="steps the worlds braked through on planner errors (timeouts, failures): not the planner's"
     )
@@ -130,3 +136,28 @@ class EvalResult(BaseModel):
     @classmethod
     def read(cls, path: Path) -> "EvalResult":
         return cls.model_validate_json(path.read_text())
+
+
+class ProgressiveResult:
+    """Writes ``build(episodes)`` of the finished prefix 0 .. K-1 to ``path``, marked incomplete, at most every
+    ``every_s`` seconds while a run goes on: hours of evaluation stopped before their end are not lost."""
+
+    def __init__(
+        self, path: Path, build: Callable[[list[EpisodeMetrics]], "EvalResult"], every_s: float = 10.0
+    ) -> None:
+        self.path, self.build, self.every_s = path, build, every_s
+        self._done: dict[int, EpisodeMetrics] = {}
+        self._written_at = time.monotonic()
+
+    def add(self, metrics: EpisodeMetrics) -> None:
+        self._done[metrics.episode_id] = metrics
+        if time.monotonic() - self._written_at >= self.every_s:
+            self._write()
+
+    def _write(self) -> None:
+        prefix: list[EpisodeMetrics] = []
+        while len(prefix) in self._done:
+            prefix.append(self._done[len(prefix)])
+        if prefix:
+            self.build(prefix).model_copy(update={"complete": False}).write(self.path)
+        self._written_at = time.monotonic()

@@ -38,6 +38,11 @@ def format_table(result: EvalResult) -> str:
             f"{'interventions':<12}{safety.count:>7}{safety.miles:>10.3f}{safety.per_1000_miles:>13.1f}"
             f"{f'[{safety.ci95_low:.1f}, {safety.ci95_high:.1f}]':>26}  (plans the safety layer replaced)"
         )
+    if not result.complete:
+        lines.append(
+            f"INCOMPLETE: written while the run went on (or it was stopped): episodes 0..{len(result.episodes) - 1} "
+            "only, no server statistics"
+        )
     if result.braked_steps:
         lines.append(
             f"WARNING: {result.braked_steps} of {result.steps} steps were braked by the world because the "
@@ -63,6 +68,7 @@ class TableRow(BaseModel):
     fde_m: float | None
     latency_ms_p50: float
     braked_steps: int = 0
+    complete: bool = True
     lane_keeping: LaneKeepingResponse | None = None
     total_overlaps_with: list[str]
 
@@ -111,6 +117,7 @@ def table(results: list[EvalResult], lane_keeping: list[LaneKeepingResponse] | N
                 fde_m=None if displacement is None else displacement.fde_m,
                 latency_ms_p50=result.latency_ms.p50,
                 braked_steps=result.braked_steps,
+                complete=result.complete,
                 lane_keeping=probe,
                 total_overlaps_with=overlapping,
             )
@@ -137,9 +144,7 @@ def markdown(data: Table) -> str:
     for row in data.rows:
         rates = row.collisions_per_1000_miles
         cells = [
-            row.name
-            if not row.braked_steps
-            else f"{row.name} (NOT the planner's alone: {row.braked_steps} braked steps)",
+            _name_cell(row),
             *(_rate_cell(getattr(rates, c)) for c in COLUMNS),
             f"{rates.front.count}/{rates.side.count}/{rates.rear.count}",
             f"{row.miles:.2f}",
@@ -157,6 +162,13 @@ def markdown(data: Table) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
     return text + (f"\n{data.note}\n" if data.note else "")
+
+
+def _name_cell(row: TableRow) -> str:
+    marks = [] if row.complete else ["incomplete run"]
+    if row.braked_steps:
+        marks.append(f"NOT the planner's alone: {row.braked_steps} braked steps")
+    return row.name + "".join(f" ({mark})" for mark in marks)
 
 
 def _rate_cell(rate: RatePer1000Miles) -> str:
