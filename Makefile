@@ -51,6 +51,8 @@ bench: setup
 	$(BIN)/python bench/bench_closed_loop.py --json out/bench_closed_loop.json
 	$(BIN)/python bench/bench_recording.py --json out/bench_recording.json
 	$(BIN)/python bench/bench_planner_guard.py --json out/bench_planner_guard.json
+	$(BIN)/python bench/bench_micro_batch.py --json out/bench_micro_batch.json
+	$(BIN)/python bench/bench_safety.py --json out/bench_safety.json
 	$(BIN)/python bench/bench_eval.py --json out/bench_eval.json
 
 # Lockstep round trip of the Unity package's C# client against the Python reference client (needs mono).
