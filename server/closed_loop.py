@@ -7,6 +7,7 @@ episode ids to whichever world is free (``model.evaluation.dispatch``), stop the
 """
 
 import argparse
+import math
 import os
 import select
 import signal
@@ -141,6 +142,15 @@ class RunConfig:
             raise ValueError(f"--world-processes must be >= 1, got {args.world_processes}")
         if args.miles is not None and not args.miles > 0:
             raise ValueError(f"--miles must be > 0, got {args.miles}")
+        if args.miles is not None and not math.isfinite(args.miles):
+            raise ValueError(f"--miles must be a finite number of miles, got {args.miles}")
+        if args.seed < 0:
+            raise ValueError(f"--seed must be >= 0 (episode i uses seed SEED + i), got {args.seed}")
+        if args.planner_threads is not None and args.planner_threads < 1:
+            raise ValueError(f"--planner-threads must be >= 1, got {args.planner_threads}")
+        from world.scenarios import episode_spec  # the suite (and numpy) once a run starts, not for --help
+
+        episode_spec(args.scenario, args.seed, 0)  # an unknown scenario fails here, not in every world
         self.target = (
             EpisodeTarget(miles=args.miles) if args.miles is not None else EpisodeTarget(episodes=args.episodes)
         )

@@ -282,6 +282,8 @@ def make_scenario(name: str, seed: int) -> Scenario:
 def episode_spec(scenario: str, seed: int, episode_id: int) -> tuple[str, int]:
     """(scenario, seed) of episode ``episode_id`` of a run, from the id alone: ``all`` cycles through the suite;
     episode i uses seed + i."""
+    if scenario != "all" and scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; known: {', '.join(SCENARIOS)} (or all)")
     names = list(SCENARIOS) if scenario == "all" else [scenario]
     return names[episode_id % len(names)], seed + episode_id
 
