@@ -84,3 +84,35 @@ def test_python_dash_m_runs_the_same_cli():
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("usage: bcssn-sim protocol ")
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["serve", "--listen", "nonsense", "--planner", "constant-velocity", "--no-record"],
+            "'nonsense' is not a Zenoh endpoint",
+        ),
+        (["world", "--connect", "tcp:127.0.0.1", "--episodes", "1"], "'tcp:127.0.0.1' is not a Zenoh endpoint"),
+        (
+            ["eval", "--listen", "bogus/127.0.0.1:1", "--planner", "expert"],
+            "'bogus/127.0.0.1:1' is not a Zenoh endpoint",
+        ),
+        (["lane-keeping", "--planner", "expert", "--episodes", "0"], "--episodes: 0 is not a positive integer"),
+        (["lane-keeping", "--planner", "expert", "--seed", "-1"], "--seed: -1 is not a non-negative integer"),
+    ],
+)
+def test_careless_arguments_get_one_line_and_exit_2_before_anything_starts(argv, message, capsys):
+    """Found from outside: a malformed endpoint was a zenoh.ZError traceback, --episodes 0 a nan fit."""
+    with pytest.raises(SystemExit) as exited:
+        build_parser().parse_args(argv)
+    assert exited.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_train_on_a_path_that_is_no_dataset_says_so_in_one_line(tmp_path, capsys):
+    from bcssn_sim.cli import main
+
+    argv = ["train", "--model", "bcssn", "--data", str(tmp_path / "none.zarr"), "--val", str(tmp_path / "none.zarr")]
+    assert main([*argv, "--out", str(tmp_path / "out")]) == 2
+    assert "not an l5kit zarr or dataset directory" in capsys.readouterr().out

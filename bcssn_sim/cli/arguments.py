@@ -9,8 +9,38 @@ of that network instead of the router. ``--listen ENDPOINT`` is where a session 
 import argparse
 from pathlib import Path
 
+from bridge.endpoints import check_endpoint
 from model.planners.registry import BUILTINS, DEFAULT_PLANNER
 from server.recording.viewer import VIEWERS  # the viewer module alone: no Rerun SDK for --help
+
+
+def zenoh_endpoint(text: str) -> str:
+    """argparse type of ``--connect`` / ``--listen``: a malformed endpoint is a usage error, not a traceback
+    from Zenoh when the session opens."""
+    try:
+        return check_endpoint(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def positive_int(text: str) -> int:
+    """argparse type of counts that must be at least 1."""
+    return _int_at_least(text, 1, "a positive integer")
+
+
+def non_negative_int(text: str) -> int:
+    """argparse type of seeds and indices (numpy's generators take no negative seed)."""
+    return _int_at_least(text, 0, "a non-negative integer")
+
+
+def _int_at_least(text: str, low: int, what: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"{value} is not {what}")
+    return value
 
 
 def add_connect_argument(parser: argparse.ArgumentParser, what: str) -> None:
@@ -18,6 +48,7 @@ def add_connect_argument(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument(
         "--connect",
         action="append",
+        type=zenoh_endpoint,
         default=None,
         metavar="ENDPOINT",
         help=f"Zenoh endpoint this process's session connects to (repeatable): {what}",

@@ -12,6 +12,7 @@ from bcssn_sim.cli.arguments import (
     add_planner_arguments,
     add_recording_arguments,
     add_zenoh_config_argument,
+    zenoh_endpoint,
 )
 from model.planners.base import DEFAULT_MICRO_BATCH
 
@@ -80,7 +81,9 @@ def add_closed_loop_arguments(parser: argparse.ArgumentParser, default_episodes:
         help="the world records its episodes as l5kit zarr here, perturbing the ego (training data: "
         "use --planner expert)",
     )
-    parser.add_argument("--listen", default=None, help="server endpoint (default: a free port on 127.0.0.1)")
+    parser.add_argument(
+        "--listen", type=zenoh_endpoint, default=None, help="server endpoint (default: a free port on 127.0.0.1)"
+    )
     add_zenoh_config_argument(parser)
 
 

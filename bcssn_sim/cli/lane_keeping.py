@@ -4,15 +4,17 @@ from its lane (``world.lane_keeping``)."""
 import argparse
 from pathlib import Path
 
-from bcssn_sim.cli.arguments import add_planner_arguments
+from bcssn_sim.cli.arguments import add_planner_arguments, non_negative_int, positive_int
 
 HELP = "open-loop probe: how a planner's plan answers an offset and a heading error from its lane"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     add_planner_arguments(parser)
-    parser.add_argument("--episodes", type=int, default=10, metavar="N", help="episode starts to perturb (default 10)")
-    parser.add_argument("--seed", type=int, default=0, metavar="S", help="episode i uses seed S + i")
+    parser.add_argument(
+        "--episodes", type=positive_int, default=10, metavar="N", help="episode starts to perturb (default 10)"
+    )
+    parser.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="episode i uses seed S + i")
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the fit here")
     parser.set_defaults(run=run)
 

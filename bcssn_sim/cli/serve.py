@@ -11,6 +11,7 @@ from bcssn_sim.cli.arguments import (
     add_planner_arguments,
     add_recording_arguments,
     add_zenoh_config_argument,
+    zenoh_endpoint,
 )
 from bridge.endpoints import DEFAULT_ENDPOINT
 
@@ -21,6 +22,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--listen",
         action="append",
+        type=zenoh_endpoint,
         metavar="ENDPOINT",
         help=f"Zenoh endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT})",
     )

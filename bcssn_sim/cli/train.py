@@ -150,6 +150,7 @@ def _train_config(args: argparse.Namespace) -> TrainConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    from model.data.l5kit_zarr import DatasetError
     from model.training.trainer import train
 
     try:
@@ -159,7 +160,12 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.dagger_rounds > 0:
         return _run_dagger(config, args)
-    result = train(config, *_datasets(config, args.data, args.val))
+    try:
+        datasets = _datasets(config, args.data, args.val)
+    except DatasetError as exc:  # a path that is no dataset: the user's to fix, one line
+        print(f"bcssn-sim train: {exc}")
+        return 2
+    result = train(config, *datasets)
     if os.environ.get("RANK", "0") != "0":  # under torchrun, one summary is enough
         return 0
     regime = "" if config.regime is None else f" ({config.regime})"
