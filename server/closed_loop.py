@@ -179,6 +179,14 @@ class RunConfig:
 
 def run_replay(args: argparse.Namespace) -> int:
     """``eval --replay``: a server and one replay world (``world --replay``) as two processes over Zenoh."""
+    try:
+        return _run_replay(args)
+    except ServerStartError as exc:
+        print(f"bcssn-sim: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run_replay(args: argparse.Namespace) -> int:
     endpoint = args.listen or free_endpoint()
     with tempfile.TemporaryDirectory(prefix="bcssn-replay-") as tmp:
         with serving(server_command(args, endpoint, Path(tmp) / "server.json", None)):
@@ -232,8 +240,12 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
         stats_path = Path(tmp) / "server.json"
         server_env = _child_env(**config.planner_env())
-        with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
-            outcome = _run_worlds(args, config, endpoint, partial)
+        try:
+            with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
+                outcome = _run_worlds(args, config, endpoint, partial)
+        except ServerStartError as exc:
+            print(f"bcssn-sim: {exc}", file=sys.stderr)
+            return 2
         wall_s = time.perf_counter() - started
         stats = _server_stats(stats_path)
     result = EvalResult.build(
@@ -358,18 +370,29 @@ def start_server(command: list[str], **popen: Any) -> tuple[subprocess.Popen, st
         raise
 
 
+class ServerStartError(RuntimeError):
+    """The server child did not get ready: it exited (its own error is on stderr, above), stayed silent, or
+    printed something other than its ready line."""
+
+
 def _wait_ready(server: subprocess.Popen) -> str:
     """The server prints one line once its session is open; silence or anything else is a failed start."""
     assert server.stdout is not None, "started with stdout=PIPE"
     readable, _, _ = select.select([server.stdout], [], [], SERVER_READY_TIMEOUT_S)
     if not readable:
-        raise RuntimeError(
+        raise ServerStartError(
             f"the server printed nothing within {SERVER_READY_TIMEOUT_S:.0f} s (exit code {server.poll()})"
         )
     line = server.stdout.readline()
+    if not line:  # end of its output: it is exiting, and has said why on its stderr
+        try:
+            code: int | None = server.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            code = None
+        raise ServerStartError(f"the server exited with code {code} before it was ready (its error is above)")
     if not is_ready_line(line):
         # Anything else on its stdout first (the web viewer's URL once was) is a server that broke the contract.
-        raise RuntimeError(
+        raise ServerStartError(
             f"the server's first line was not its ready line (exit code {server.poll()}): {line.strip()!r}"
         )
     return line.strip()

@@ -116,3 +116,14 @@ def test_train_on_a_path_that_is_no_dataset_says_so_in_one_line(tmp_path, capsys
     argv = ["train", "--model", "bcssn", "--data", str(tmp_path / "none.zarr"), "--val", str(tmp_path / "none.zarr")]
     assert main([*argv, "--out", str(tmp_path / "out")]) == 2
     assert "not an l5kit zarr or dataset directory" in capsys.readouterr().out
+
+
+def test_replay_and_report_of_a_binary_file_say_what_it_is_not(tmp_path, capsys):
+    from bcssn_sim.cli import main
+
+    junk = tmp_path / "junk.rrd"
+    junk.write_bytes(bytes(range(256)) * 20)
+    assert main(["replay", str(junk), "--summary"]) == 2
+    assert "is not a readable Rerun recording" in capsys.readouterr().err
+    assert main(["report", str(junk), "--out", str(tmp_path / "table")]) == 2
+    assert "is not a bcssn-sim eval result (bcssn-sim eval --json): not UTF-8 text" in capsys.readouterr().err

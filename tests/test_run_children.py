@@ -66,3 +66,16 @@ def test_a_long_eval_keeps_what_it_finished_readable_while_it_runs_and_after_it_
     finally:
         for pid, _ in processes_with(marker):
             subprocess.run(["kill", "-9", str(pid)], check=False)
+
+
+@pytest.mark.timeout(120)
+def test_a_server_that_cannot_start_is_one_line_after_its_own_error_not_a_traceback(tmp_path):
+    """Found from outside: `eval --checkpoint MISSING` printed the server's clear error, then a traceback."""
+    command = cli_command(
+        "eval", "--planner", "network", "--checkpoint", str(tmp_path / "none.safetensors"), "--episodes", "1",
+        "--no-record",
+    )  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, timeout=100)
+    assert done.returncode == 2
+    assert "no checkpoint at" in done.stderr and "bcssn-sim: the server exited with code 2 before" in done.stderr
+    assert "Traceback" not in done.stderr

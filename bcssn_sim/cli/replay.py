@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"replay: no such file: {args.file}", file=sys.stderr)
         return 2
     # Imported here so that `bcssn-sim --help` does not load the Rerun SDK.
-    from server.recording import ViewerError, format_summary, open_viewer, summarize_recording
+    from server.recording import RecordingReadError, ViewerError, format_summary, open_viewer, summarize_recording
 
     if not (args.summary or args.json):
         try:
@@ -37,7 +37,11 @@ def run(args: argparse.Namespace) -> int:
         except ViewerError as exc:
             print(f"replay: {exc}", file=sys.stderr)
             return 1
-    summary = summarize_recording(args.file)
+    try:
+        summary = summarize_recording(args.file)
+    except RecordingReadError as exc:
+        print(f"replay: {exc}", file=sys.stderr)
+        return 2
     print(format_summary(summary))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -63,3 +63,5 @@ def _read(model: type[EvalResult] | type[LaneKeepingResponse], path: Path, what:
     except ValidationError as exc:
         problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()[:3])
         raise ValueError(f"{path} is not a bcssn-sim {what}: {problems}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not a bcssn-sim {what}: not UTF-8 text (a binary file?)") from None

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # the same names, for type checkers (re-exports)
     from server.recording.reader import EpisodeSummary as EpisodeSummary
+    from server.recording.reader import RecordingReadError as RecordingReadError
     from server.recording.reader import RecordingSummary as RecordingSummary
     from server.recording.reader import SafetySummary as SafetySummary
     from server.recording.reader import format_summary as format_summary
@@ -32,6 +33,7 @@ if TYPE_CHECKING:  # the same names, for type checkers (re-exports)
 
 _HOME = {
     "EpisodeSummary": "reader",
+    "RecordingReadError": "reader",
     "RecordingSummary": "reader",
     "SafetySummary": "reader",
     "format_summary": "reader",

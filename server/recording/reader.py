@@ -101,6 +101,10 @@ class _Episode:
         return summary
 
 
+class RecordingReadError(ValueError):
+    """A file that is no Rerun recording (wrong header, no recording in it)."""
+
+
 def summarize_recording(path: Path | str) -> RecordingSummary:
     """Read episodes, collisions, safety verdicts, ends and errors back from an .rrd (with or without footer)."""
     from rerun.chunk import RrdReader
@@ -108,8 +112,11 @@ def summarize_recording(path: Path | str) -> RecordingSummary:
     with warnings.catch_warnings():
         # A crashed run's file has no footer: the reader warns and scans the whole file instead.
         warnings.simplefilter("ignore")
-        reader = RrdReader(path)
-        store = reader.recordings()[0]
+        try:
+            reader = RrdReader(path)
+            store = reader.recordings()[0]
+        except (RuntimeError, IndexError) as exc:  # the SDK's error for a file that is no .rrd, or holds none
+            raise RecordingReadError(f"{path} is not a readable Rerun recording: {exc}") from None
         has_footer = True
         try:
             reader.store(store=store)
