@@ -144,8 +144,6 @@ class RunConfig:
             raise ValueError(f"--miles must be > 0, got {args.miles}")
         if args.miles is not None and not math.isfinite(args.miles):
             raise ValueError(f"--miles must be a finite number of miles, got {args.miles}")
-        if args.seed < 0:
-            raise ValueError(f"--seed must be >= 0 (episode i uses seed SEED + i), got {args.seed}")
         if args.planner_threads is not None and args.planner_threads < 1:
             raise ValueError(f"--planner-threads must be >= 1, got {args.planner_threads}")
         from world.scenarios import episode_spec  # the suite (and numpy) once a run starts, not for --help

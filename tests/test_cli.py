@@ -100,6 +100,10 @@ def test_python_dash_m_runs_the_same_cli():
         ),
         (["lane-keeping", "--planner", "expert", "--episodes", "0"], "--episodes: 0 is not a positive integer"),
         (["lane-keeping", "--planner", "expert", "--seed", "-1"], "--seed: -1 is not a non-negative integer"),
+        (["eval", "--planner", "expert", "--seed", "-5"], "--seed: -5 is not a non-negative integer"),
+        (["world", "--seed", "-1"], "--seed: -1 is not a non-negative integer"),
+        (["demo", "--episodes", "3", "--miles", "1"], "argument --miles: not allowed with argument --episodes"),
+        (["serve", "--zenoh-config", "/nonexistent.json5"], "--zenoh-config: no such file: /nonexistent.json5"),
     ],
 )
 def test_careless_arguments_get_one_line_and_exit_2_before_anything_starts(argv, message, capsys):
@@ -108,6 +112,15 @@ def test_careless_arguments_get_one_line_and_exit_2_before_anything_starts(argv,
         build_parser().parse_args(argv)
     assert exited.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_serve_with_a_setting_out_of_range_says_which_in_one_line(capsys):
+    from bcssn_sim.cli import main
+
+    assert main(["serve", "--planner-budget-ms", "-1", "--no-record"]) == 2
+    err = capsys.readouterr().err
+    assert "bcssn-sim serve: planner_budget_ms: Input should be greater than or equal to 0" in err
+    assert "Traceback" not in err
 
 
 def test_train_on_a_path_that_is_no_dataset_says_so_in_one_line(tmp_path, capsys):

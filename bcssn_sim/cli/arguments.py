@@ -23,6 +23,14 @@ def zenoh_endpoint(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def existing_file(text: str) -> Path:
+    """argparse type of input files: a missing one is a usage error before any session opens."""
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"no such file: {text}")
+    return path
+
+
 def positive_int(text: str) -> int:
     """argparse type of counts that must be at least 1."""
     return _int_at_least(text, 1, "a positive integer")
@@ -59,7 +67,7 @@ def add_zenoh_config_argument(parser: argparse.ArgumentParser) -> None:
     """``--zenoh-config FILE``, as every command that opens a Zenoh session takes it."""
     parser.add_argument(
         "--zenoh-config",
-        type=Path,
+        type=existing_file,
         default=None,
         metavar="FILE.json5",
         help="a Zenoh JSON5 config (TLS / mTLS certificates, user-password, access control) laid "

@@ -12,6 +12,7 @@ from bcssn_sim.cli.arguments import (
     add_planner_arguments,
     add_recording_arguments,
     add_zenoh_config_argument,
+    non_negative_int,
     zenoh_endpoint,
 )
 from model.planners.base import DEFAULT_MICRO_BATCH
@@ -27,13 +28,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def add_closed_loop_arguments(parser: argparse.ArgumentParser, default_episodes: int) -> None:
     add_planner_arguments(parser)
     add_recording_arguments(parser)
-    parser.add_argument(
+    how_many = parser.add_mutually_exclusive_group()
+    how_many.add_argument(
         "--episodes",
         type=int,
         default=default_episodes,
         help=f"run episodes 0 .. N-1 of the suite (default {default_episodes}; see --miles)",
     )
-    parser.add_argument(
+    how_many.add_argument(
         "--miles",
         type=float,
         default=None,
@@ -71,7 +73,7 @@ def add_closed_loop_arguments(parser: argparse.ArgumentParser, default_episodes:
         f"{DEFAULT_MICRO_BATCH}: whole batches of 16 to 64 cost more per raster; bench/bench_micro_batch.py)",
     )
     parser.add_argument("--label", default=None, help="row name of this result in `bcssn-sim report`")
-    parser.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED+i")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="episode i uses seed SEED+i")
     parser.add_argument("--scenario", default="all", help="one scenario of the suite, or all (cycled)")
     add_mock_world_arguments(parser, ego_model_default="dynamic")
     parser.add_argument("--json", type=Path, help="write the metrics here")

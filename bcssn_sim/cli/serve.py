@@ -63,6 +63,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
     from model.planners.registry import make_planner
     from server.server import Server
     from server.settings import ServerSettings
@@ -71,7 +73,12 @@ def run(args: argparse.Namespace) -> int:
     given = {field: getattr(args, flag) for flag, field in _SERVE_SETTINGS.items() if getattr(args, flag) is not None}
     if args.no_record:
         given["recording"] = False
-    settings = ServerSettings(**given)
+    try:
+        settings = ServerSettings(**given)
+    except ValidationError as exc:  # a flag or BCSSN_* variable out of range: which, and why, in one line
+        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
+        print(f"bcssn-sim serve: {problems}", file=sys.stderr)
+        return 2
     try:
         planner = make_planner(settings.planner, settings.checkpoint, safety=settings.safety)
     except (ValueError, FileNotFoundError) as exc:  # a name, file or plug-in the user got wrong: say which

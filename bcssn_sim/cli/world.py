@@ -8,7 +8,13 @@ import os
 import sys
 from pathlib import Path
 
-from bcssn_sim.cli.arguments import add_connect_argument, add_mock_world_arguments, add_zenoh_config_argument
+from bcssn_sim.cli.arguments import (
+    add_connect_argument,
+    add_mock_world_arguments,
+    add_zenoh_config_argument,
+    non_negative_int,
+    positive_int,
+)
 from bridge.endpoints import DEFAULT_ENDPOINT
 
 HELP = "run the headless mock world against a server, optionally recording episodes"
@@ -25,8 +31,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="NAME|all",
         help="one scenario of the suite, or all of them in turn (default all)",
     )
-    parser.add_argument("--episodes", type=int, default=10, metavar="N")
-    parser.add_argument("--seed", type=int, default=0, metavar="S", help="episode i uses seed S + i")
+    parser.add_argument("--episodes", type=positive_int, default=10, metavar="N")
+    parser.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="episode i uses seed S + i")
     parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="write the aggregate metrics here")
     parser.add_argument(
         "--record",
