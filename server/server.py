@@ -34,6 +34,7 @@ from bridge.session import open_session
 from model.planners.base import Planner
 from model.raster import rasterize
 from model.scene import RoadMap
+from server.outbox import Outbox
 from server.pipeline import PlannerError, PlanningPipeline, StepRequest, StepResult
 from server.settings import ServerSettings
 from server.worlds import WorldRegistry, WorldState
@@ -153,6 +154,7 @@ class Server:
         self._events: queue.Queue[_Event] = queue.Queue()
         self._stop = threading.Event()
         self._session: zenoh.Session | None = None
+        self._outbox: Outbox | None = None  # replies and puts leave through it, off the loop thread
         self._entities: list[Any] = []
         self._thread: threading.Thread | None = None
         self._next_sweep_s = 0.0
@@ -162,6 +164,7 @@ class Server:
         s = self.settings
         listen = s.listen_endpoints
         self._session = open_session(s.zenoh_mode, listen=listen, connect=s.connect or None, config_file=s.zenoh_config)
+        self._outbox = Outbox(self._session)
         try:
             self._entities = self._declare(self._session)
         except BaseException:  # __exit__ never runs when __enter__ fails: close the session here
@@ -206,6 +209,8 @@ class Server:
         if self._thread is not None:
             self._thread.join(timeout=10)
             self._thread = None
+        if self._outbox is not None:  # after the loop: what it answered still goes out, before the session closes
+            self._outbox.close()
         for entity in self._entities:
             entity.undeclare()
         self._entities = []
@@ -405,12 +410,12 @@ class Server:
                 )
             self._hello(hello, event)
         else:
-            _reply(event.query, event.key, encode(self.info()))
+            self._reply(event.query, event.key, encode(self.info()))
 
     def _hello(self, hello: WorldHello, event: _Event) -> None:
         self.worlds.register(hello)
         log.info("world %s (%s, %s) said hello", hello.world_id, bounded(hello.world_name, 64), hello.mode)
-        _reply(event.query, event.key, encode(self.info()))
+        self._reply(event.query, event.key, encode(self.info()))
 
     def _on_presence(self, event: _Event) -> None:
         world_id = keys.world_id_of(event.key)
@@ -462,7 +467,7 @@ class Server:
             pending.state.controller_memory = result.controller_memory
         payload = encode(result.action)
         if pending.query is not None:
-            _reply(pending.query, pending.key, payload)
+            self._reply(pending.query, pending.key, payload)
         else:
             self._put(keys.action(pending.world_id), payload)
         if result.displacement_m is not None:
@@ -476,7 +481,7 @@ class Server:
     # errors ----------------------------------------------------------------------------------------
     def _ack(self, event: _Event) -> None:
         if event.query is not None:
-            _reply(event.query, event.key, encode(self.info()))
+            self._reply(event.query, event.key, encode(self.info()))
 
     def _refuse(self, event: _Event, error: ProtocolError) -> None:
         """Answer a refused event; never raises (it runs for input that already broke the normal path)."""
@@ -521,7 +526,7 @@ class Server:
         )
         payload = encode(message)
         if query is not None:
-            _reply(query, key, payload)
+            self._reply(query, key, payload)
         state = self.worlds.get(world_id) if world_id else None
         if state is not None:
             state.errors += 1
@@ -530,12 +535,15 @@ class Server:
         if self.recorder is not None and world_id is not None:
             self.recorder.log_error(world_id, error.code, error.message)
 
+    def _reply(self, query: zenoh.Query, key: str, payload: bytes) -> None:
+        """Reply and finalize at once: the querier's get() only ends when the query is dropped, and the
+        loop would otherwise keep it alive until its next batch."""
+        assert self._outbox is not None  # only the loop replies, and it runs between start and stop
+        self._outbox.reply(query, key, payload)
+
     def _put(self, key: str, payload: bytes) -> None:
-        assert self._session is not None  # only the loop puts, and it runs between start and stop
-        try:
-            self._session.put(key, payload)
-        except zenoh.ZError as exc:  # the session is closing: nobody is left to tell
-            log.debug("could not put on %s: %s", key, exc)
+        assert self._outbox is not None
+        self._outbox.put(key, payload)
 
 
 def default_server_id() -> str:
@@ -564,17 +572,6 @@ def _request(pending: _PendingStep) -> StepRequest:
         controller_memory=state.controller_memory,
         camera_tracker=state.camera_tracker if state.hello.perception == "camera" else None,
     )
-
-
-def _reply(query: zenoh.Query, key: str, payload: bytes) -> None:
-    """Reply and finalize at once: the querier's get() only ends when the query is dropped, and the
-    loop would otherwise keep it alive until its next batch."""
-    try:
-        query.reply(key, payload)
-    except zenoh.ZError as exc:  # the querier is gone, or the session is closing
-        log.debug("could not reply on %s: %s", key, exc)
-    finally:
-        query.drop()
 
 
 def _world_id(key: str) -> str:
