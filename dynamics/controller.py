@@ -63,22 +63,28 @@ def lookahead_point(
     """The first point of the path (origin (0, 0) then the waypoints) at ``distance_m`` from ``origin``.
 
     Where the whole path lies closer, the last waypoint's heading is followed straight on.
+    Scalar float arithmetic on purpose: it runs once per world step, and on a dozen points numpy's per-call cost
+    was ten times the arithmetic. Against the numpy form it differs only in the last bit, where BLAS fused a
+    multiply-add (bounded in tests/test_dynamics_controller.py).
     """
-    path = np.vstack([np.zeros((1, 2)), waypoints_ego[:, :2]])
-    centre = np.asarray(origin, dtype=np.float64)
-    for start, end in zip(path[:-1], path[1:], strict=True):
-        if np.linalg.norm(end - centre) >= distance_m:
-            t = _circle_exit(start - centre, end - start, distance_m)
-            return start + t * (end - start)
-    heading = np.array([math.cos(waypoints_ego[-1, 2]), math.sin(waypoints_ego[-1, 2])])
-    return path[-1] + _circle_exit(path[-1] - centre, heading, distance_m) * heading
+    cx, cy = origin
+    sx, sy = 0.0, 0.0
+    for ex, ey in waypoints_ego[:, :2].tolist():
+        if math.sqrt((ex - cx) * (ex - cx) + (ey - cy) * (ey - cy)) >= distance_m:
+            t = _circle_exit(sx - cx, sy - cy, ex - sx, ey - sy, distance_m)
+            return np.array([sx + t * (ex - sx), sy + t * (ey - sy)])
+        sx, sy = ex, ey
+    yaw = float(waypoints_ego[-1, 2])
+    hx, hy = math.cos(yaw), math.sin(yaw)
+    t = _circle_exit(sx - cx, sy - cy, hx, hy, distance_m)
+    return np.array([sx + t * hx, sy + t * hy])
 
 
-def _circle_exit(start: NDArray[np.float64], direction: NDArray[np.float64], radius: float) -> float:
-    """Largest t with |start + t direction| = radius (start inside the circle, or on its edge)."""
-    a = float(direction @ direction)
-    b = 2.0 * float(start @ direction)
-    c = float(start @ start) - radius * radius
+def _circle_exit(px: float, py: float, dx: float, dy: float, radius: float) -> float:
+    """Largest t with |p + t d| = radius (p inside the circle, or on its edge)."""
+    a = dx * dx + dy * dy
+    b = 2.0 * (px * dx + py * dy)
+    c = (px * px + py * py) - radius * radius
     if a == 0.0:
         return 0.0
     return (-b + math.sqrt(max(b * b - 4.0 * a * c, 0.0))) / (2.0 * a)

@@ -16,6 +16,7 @@ from dynamics import (
     VehicleParams,
     VehicleState,
 )
+from dynamics.controller import lookahead_point
 
 PARAMS = VehicleParams()
 RADIUS_M = 50.0  # arc centred at (0, RADIUS_M): starts at the origin heading +x, turns left
@@ -164,3 +165,37 @@ def test_stops_at_a_stop_line_and_stays() -> None:
         state = model.step(state, result.controls, PARAMS, CALM, STEP_S)
     assert state.speed_mps == 0.0
     assert stop_x_m - 1.0 < state.x_m <= stop_x_m + 0.2
+
+
+def _lookahead_by_numpy(waypoints: np.ndarray, origin: tuple[float, float], distance_m: float) -> np.ndarray:
+    """An independent form of the look-ahead point: all distances at once, then the segment's circle crossing
+    solved with numpy's polynomial roots."""
+    path = np.vstack([np.zeros((1, 2)), waypoints[:, :2]])
+    centre = np.asarray(origin)
+    outside = np.flatnonzero(np.linalg.norm(path[1:] - centre, axis=1) >= distance_m)
+    if outside.size:
+        start, direction = path[outside[0]], path[outside[0] + 1] - path[outside[0]]
+    else:
+        start, direction = path[-1], np.array([math.cos(waypoints[-1, 2]), math.sin(waypoints[-1, 2])])
+    offset = start - centre
+    roots = np.roots([direction @ direction, 2.0 * offset @ direction, offset @ offset - distance_m**2])
+    return start + float(np.max(roots.real)) * direction
+
+
+def test_the_lookahead_point_is_where_the_path_leaves_the_circle() -> None:
+    """Random plans (straight, curved, noisy, standing, reversing): the scalar look-ahead agrees with the numpy
+    form to well below a millimetre, and lies on the circle."""
+    rng = np.random.default_rng(7)
+    times = np.arange(1, 13) * STEP_S
+    for case in range(2_000):
+        speed = rng.uniform(-2.0, 25.0)
+        curvature = rng.normal(0.0, 0.05)
+        x = speed * times + rng.normal(0.0, 0.3, 12) * (case % 3 == 0)
+        y = 0.5 * curvature * x**2 + rng.normal(0.0, 0.2, 12) * (case % 2 == 0)
+        waypoints = np.stack([x, y, np.arctan(curvature * x)], axis=1)
+        if case % 11 == 0:
+            waypoints[:, :2] = 0.0
+        origin, distance = (-rng.uniform(1.0, 2.0), 0.0), rng.uniform(3.0, 15.0)
+        point = lookahead_point(waypoints, origin, distance)
+        assert math.dist(point, origin) == pytest.approx(distance, abs=1e-9)
+        np.testing.assert_allclose(point, _lookahead_by_numpy(waypoints, origin, distance), rtol=0, atol=1e-9)
