@@ -5,7 +5,9 @@ For each planner, one ``bcssn-sim serve`` process (planner threads set as ``eval
 world count N, N mock worlds (threads, each its own WorldClient and MockWorld, spread over the world
 processes ``eval`` would start, the worlds of a process on one Zenoh session as in ``serve_worlds``) that
 run episodes of the suite back to back for ``--seconds`` from a common start time. Counted: the steps each
-world finished inside the window and the metres its ego drove in them.
+world finished inside the window and the metres its ego drove in them. Beside that whole-run figure, a steady
+state one: the steps asked for after ``--warmup-seconds`` (every world's first map, the server's first batches
+and the processes' warm-up lie before that mark), over the rest of the window.
 Ratios are to the 1-world figure of the same planner in the same run. The ceiling is ``planner.plan`` on a
 batch of N real inputs (rasters rendered beforehand for raster planners), timed in this process with the
 same number of threads as the server.
@@ -13,8 +15,10 @@ same number of threads as the server.
     python bench/bench_eval.py --seconds 10 --worlds 1,4,16,64 --json out/bench_eval.json
 
 ``--baseline-tree DIR`` (a checkout of an earlier commit, e.g. ``git archive OLD | tar -x -C DIR``): every row
-is measured twice, alternately, once by DIR's own bench_eval.py on DIR's code and once here, each in a process
-of its own, so that before and after share the machine's load; the ratio after/before is printed per row.
+is measured twice, alternately, by this script, once on DIR's code (DIR first on the path of the bench, its
+server and its world processes) and once on this tree's, each in a process of its own, so that before and after
+share the machine's load and one measurement; the ratios after/before (whole run and steady state) are printed
+per row. DIR must have the ``server.closed_loop`` helpers this script imports (any tree since bench_eval.py).
 """
 
 import argparse
@@ -26,6 +30,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,20 +46,23 @@ class _TimeUp(Exception):
     """Raised from the world's act once the window has closed: it ends the episode in the middle."""
 
 
-def _world_thread(session: SharedSession, world_id: str, start_at: float, stop_at: float, totals: list) -> None:
+def _world_thread(session: SharedSession, world_id: str, window: "_Window", totals: list) -> None:
     from bridge.client import WorldClient
     from unity_protocol.messages import WorldHello
     from world.loop import run_episode
     from world.scenarios import episode_spec
     from world.sim import MockWorld
 
-    world, steps, metres = MockWorld(), 0, 0.0
+    world, steps, metres, steady_steps = MockWorld(), 0, 0.0, 0
     with WorldClient(WorldHello(world_id=world_id), shared_session=session) as client:
-        time.sleep(max(0.0, start_at - time.time()))
+        time.sleep(max(0.0, window.start_at - time.time()))
 
         def act(observation):
-            if time.time() >= stop_at:
+            nonlocal steady_steps
+            now = time.time()
+            if now >= window.stop_at:
                 raise _TimeUp
+            steady_steps += now >= window.steady_at  # asked after the mark: it finishes inside the window
             return client.step(observation)
 
         episode = 0
@@ -67,7 +75,17 @@ def _world_thread(session: SharedSession, world_id: str, start_at: float, stop_a
                 steps, metres, episode = steps + world.step, metres + _path_m(world), episode + 1
         except _TimeUp:
             steps, metres = steps + world.step, metres + _path_m(world)
-    totals.append((steps, metres))
+    totals.append((steps, metres, steady_steps))
+
+
+@dataclass(frozen=True)
+class _Window:
+    """Wall-clock marks (time.time(), shared by every world process): the whole run is start_at .. stop_at, its
+    steady state steady_at .. stop_at, after every world's first map, the server's warm-up and the first batches."""
+
+    start_at: float
+    steady_at: float
+    stop_at: float
 
 
 def _path_m(world) -> float:
@@ -75,13 +93,11 @@ def _path_m(world) -> float:
     return float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
 
 
-def _world_process(endpoint: str, ids: list[str], start_at: float, seconds: float, out: "mp.Queue") -> None:
+def _world_process(endpoint: str, ids: list[str], window: _Window, out: "mp.Queue") -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
     totals: list = []
     with SharedSession([endpoint]) as session:  # as serve_worlds: one session for the process's worlds
-        threads = [
-            threading.Thread(target=_world_thread, args=(session, i, start_at, start_at + seconds, totals)) for i in ids
-        ]
+        threads = [threading.Thread(target=_world_thread, args=(session, i, window, totals)) for i in ids]
         for thread in threads:
             thread.start()
         for thread in threads:
@@ -89,27 +105,30 @@ def _world_process(endpoint: str, ids: list[str], start_at: float, seconds: floa
     out.put(totals)
 
 
-def closed_loop(endpoint: str, worlds: int, processes: int, seconds: float, tag: str) -> dict:
+def closed_loop(endpoint: str, worlds: int, processes: int, seconds: float, warmup_s: float, tag: str) -> dict:
     ctx = mp.get_context("spawn")  # fork after zenoh.open deadlocks
     out = ctx.Queue()
-    start_at = time.time() + 6.0 + 0.15 * worlds  # every process started, every world connected and its map sent
+    start_at = time.time() + 6.0 + 0.15 * worlds  # every process started and every world connected
+    window = _Window(start_at, start_at + warmup_s, start_at + seconds)
     groups = [list(range(k, worlds, processes)) for k in range(processes)]
     procs = [
-        ctx.Process(target=_world_process, args=(endpoint, [f"{tag}-{i}" for i in g], start_at, seconds, out))
-        for g in groups
+        ctx.Process(target=_world_process, args=(endpoint, [f"{tag}-{i}" for i in g], window, out)) for g in groups
     ]
     for p in procs:
         p.start()
     totals = [t for _ in procs for t in out.get(timeout=300 + seconds)]
     for p in procs:
         p.join()
-    steps, metres = sum(s for s, _ in totals), sum(m for _, m in totals)
+    steps, metres, steady = (sum(column) for column in zip(*totals, strict=True))
     return {
         "worlds": worlds,
         "world_processes": processes,
         "steps": steps,
         "steps_per_s": steps / seconds,
-        "fewest_steps_of_a_world": min(s for s, _ in totals),
+        "steady_steps": steady,
+        "steady_seconds": seconds - warmup_s,
+        "steady_steps_per_s": steady / (seconds - warmup_s),
+        "fewest_steps_of_a_world": min(s for s, _, _ in totals),
         "miles_per_hour": metres / METRES_PER_MILE / seconds * 3600.0,
     }
 
@@ -156,27 +175,30 @@ def measure_row(planner: str, worlds: int, args: argparse.Namespace) -> dict:
         cli_command("serve", "--listen", endpoint, "--planner", planner, "--no-record", "--log-level", "WARNING"),
         env,
     ):
-        row = closed_loop(endpoint, worlds, processes, args.seconds, f"bench-{planner}-{worlds}")
+        row = closed_loop(endpoint, worlds, processes, args.seconds, args.warmup_seconds, f"bench-{planner}-{worlds}")
     row["planner_threads"] = threads
     if args.ceiling_seconds > 0:
         row["ceiling_steps_per_s"] = forward_ceiling(planner, worlds, args.ceiling_seconds, threads)
         row["of_ceiling"] = row["steps_per_s"] / row["ceiling_steps_per_s"]
+        row["steady_of_ceiling"] = row["steady_steps_per_s"] / row["ceiling_steps_per_s"]
     return row
 
 
 def measure_in_tree(tree: Path, planner: str, worlds: int, args: argparse.Namespace) -> dict:
-    """The same row measured by ``tree``'s bench_eval.py on ``tree``'s code, in a process of its own."""
+    """The same row measured by this script on ``tree``'s code (``tree`` first on the path of this process and of
+    the server and world processes it starts), in a process of its own: one measurement for old and new code."""
     with tempfile.TemporaryDirectory() as scratch:
         out = Path(scratch) / "row.json"
         command = [
             sys.executable,
-            str(tree / "bench" / "bench_eval.py"),
+            str(Path(__file__).resolve()),
             "--planners",
             planner,
             "--worlds",
             str(worlds),
         ]
-        command += ["--seconds", str(args.seconds), "--ceiling-seconds", str(args.ceiling_seconds), "--json", str(out)]
+        command += ["--seconds", str(args.seconds), "--warmup-seconds", str(args.warmup_seconds)]
+        command += ["--ceiling-seconds", str(args.ceiling_seconds), "--json", str(out)]
         if args.world_processes:
             command += ["--world-processes", str(args.world_processes)]
         env = {**os.environ, "PYTHONPATH": str(tree)}
@@ -187,6 +209,9 @@ def measure_in_tree(tree: Path, planner: str, worlds: int, args: argparse.Namesp
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="closed-loop window per world count")
+    parser.add_argument(
+        "--warmup-seconds", type=float, default=4.0, help="the steady-state figure counts steps after this mark"
+    )
     parser.add_argument("--ceiling-seconds", type=float, default=3.0, help="0: no forward ceiling")
     parser.add_argument("--worlds", default="1,4,16,64")
     parser.add_argument("--planners", default=",".join(PLANNERS))
@@ -194,8 +219,16 @@ def main() -> int:
     parser.add_argument("--baseline-tree", type=Path, help="also measure each row on this checkout, alternately")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
+    if not 0.0 <= args.warmup_seconds < args.seconds:
+        parser.error(f"--warmup-seconds must be in [0, --seconds), got {args.warmup_seconds}")
     counts = [int(n) for n in args.worlds.split(",")]
-    report: dict = {"benchmark": "eval", "cpus": os.cpu_count(), "seconds": args.seconds, "planners": {}}
+    report: dict = {
+        "benchmark": "eval",
+        "cpus": os.cpu_count(),
+        "seconds": args.seconds,
+        "warmup_seconds": args.warmup_seconds,
+        "planners": {},
+    }
     if args.baseline_tree:
         report["baseline_tree"] = str(args.baseline_tree)
         report["baseline"] = {}
@@ -206,33 +239,43 @@ def main() -> int:
                 before.append(measure_in_tree(args.baseline_tree, planner, worlds, args))
             rows.append(measure_row(planner, worlds, args))
             if before:
-                rows[-1]["vs_baseline"] = rows[-1]["steps_per_s"] / before[-1]["steps_per_s"]
-                print(
-                    f"{planner:>18} {worlds:>3} worlds: baseline {before[-1]['steps_per_s']:8.1f} steps/s, "
-                    f"now {rows[-1]['steps_per_s']:8.1f} ({rows[-1]['vs_baseline']:.2f}x)",
-                    flush=True,
-                )
+                print(_versus(planner, rows[-1], before[-1]), flush=True)
         for row in rows:
             row["steps_per_s_vs_1_world"] = row["steps_per_s"] / rows[0]["steps_per_s"]
-            ceiling = (
-                f"; plan() at batch {row['worlds']}: {row['ceiling_steps_per_s']:8.1f} steps/s "
-                f"({row['of_ceiling']:.0%} reached)"
-                if "ceiling_steps_per_s" in row
-                else ""
-            )
-            print(
-                f"{planner:>18} {row['worlds']:>3} worlds / {row['world_processes']} proc: "
-                f"{row['steps_per_s']:8.1f} steps/s ({row['steps_per_s_vs_1_world']:.2f}x 1 world), "
-                f"{row['miles_per_hour']:7.1f} mi/h, fewest steps of a world {row['fewest_steps_of_a_world']}"
-                f"{ceiling}",
-                flush=True,
-            )
+            print(_row_line(planner, row), flush=True)
         report["planners"][planner] = rows
         if before:
             report["baseline"][planner] = before
     if args.json:
         write_atomic(args.json, json.dumps(report, indent=2) + "\n")
     return 0
+
+
+def _versus(planner: str, row: dict, before: dict) -> str:
+    """after / before for the whole run and for its steady state; sets the ratios in ``row``."""
+    row["vs_baseline"] = row["steps_per_s"] / before["steps_per_s"]
+    row["steady_vs_baseline"] = row["steady_steps_per_s"] / before["steady_steps_per_s"]
+    return (
+        f"{planner:>18} {row['worlds']:>3} worlds: baseline {before['steps_per_s']:8.1f} steps/s, "
+        f"now {row['steps_per_s']:8.1f} ({row['vs_baseline']:.2f}x); steady state: baseline "
+        f"{before['steady_steps_per_s']:8.1f}, now {row['steady_steps_per_s']:8.1f} ({row['steady_vs_baseline']:.2f}x)"
+    )
+
+
+def _row_line(planner: str, row: dict) -> str:
+    ceiling = (
+        f"; plan() at batch {row['worlds']}: {row['ceiling_steps_per_s']:8.1f} steps/s "
+        f"({row['of_ceiling']:.0%} reached, steady {row['steady_of_ceiling']:.0%})"
+        if "ceiling_steps_per_s" in row
+        else ""
+    )
+    return (
+        f"{planner:>18} {row['worlds']:>3} worlds / {row['world_processes']} proc: "
+        f"{row['steps_per_s']:8.1f} steps/s in {row['steps']} steps ({row['steps_per_s_vs_1_world']:.2f}x 1 world), "
+        f"steady {row['steady_steps_per_s']:8.1f} steps/s in {row['steady_steps']} steps over the last "
+        f"{row['steady_seconds']:g} s, {row['miles_per_hour']:7.1f} mi/h, "
+        f"fewest steps of a world {row['fewest_steps_of_a_world']}{ceiling}"
+    )
 
 
 if __name__ == "__main__":
