@@ -18,7 +18,9 @@ same number of threads as the server.
 is measured twice, alternately, by this script, once on DIR's code (DIR first on the path of the bench, its
 server and its world processes) and once on this tree's, each in a process of its own, so that before and after
 share the machine's load and one measurement; the ratios after/before (whole run and steady state) are printed
-per row. DIR must have the ``server.closed_loop`` helpers this script imports (any tree since bench_eval.py).
+per row. ``--rounds R`` measures every row R times (all world counts, then again) and prints each ratio and
+their median: on a shared machine one pair of runs moves by 0.8x to 2x. DIR must have the ``server.closed_loop``
+helpers this script imports (any tree since bench_eval.py).
 """
 
 import argparse
@@ -203,7 +205,7 @@ def measure_in_tree(tree: Path, planner: str, worlds: int, args: argparse.Namesp
             command += ["--world-processes", str(args.world_processes)]
         env = {**os.environ, "PYTHONPATH": str(tree)}
         subprocess.run(command, cwd=tree, env=env, check=True, stdout=subprocess.DEVNULL)
-        return json.loads(out.read_text())["planners"][planner][0]
+        return json.loads(out.read_text())["planners"][planner][0]  # one row: one world count, one round
 
 
 def main() -> int:
@@ -217,10 +219,13 @@ def main() -> int:
     parser.add_argument("--planners", default=",".join(PLANNERS))
     parser.add_argument("--world-processes", type=int, default=None, help="default: what eval picks for N worlds")
     parser.add_argument("--baseline-tree", type=Path, help="also measure each row on this checkout, alternately")
+    parser.add_argument("--rounds", type=int, default=1, help="measure every row this many times (with the baseline)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     if not 0.0 <= args.warmup_seconds < args.seconds:
         parser.error(f"--warmup-seconds must be in [0, --seconds), got {args.warmup_seconds}")
+    if args.rounds < 1:
+        parser.error(f"--rounds must be at least 1, got {args.rounds}")
     counts = [int(n) for n in args.worlds.split(",")]
     report: dict = {
         "benchmark": "eval",
@@ -234,15 +239,20 @@ def main() -> int:
         report["baseline"] = {}
     for planner in args.planners.split(","):
         rows, before = [], []
-        for worlds in counts:
-            if args.baseline_tree:
-                before.append(measure_in_tree(args.baseline_tree, planner, worlds, args))
-            rows.append(measure_row(planner, worlds, args))
-            if before:
-                print(_versus(planner, rows[-1], before[-1]), flush=True)
+        for round_ in range(args.rounds):  # rounds outermost: a row's rounds lie minutes apart, under other loads
+            for worlds in counts:
+                if args.baseline_tree:
+                    before.append({**measure_in_tree(args.baseline_tree, planner, worlds, args), "round": round_})
+                rows.append({**measure_row(planner, worlds, args), "round": round_})
+                if before:
+                    print(_versus(planner, rows[-1], before[-1]), flush=True)
         for row in rows:
-            row["steps_per_s_vs_1_world"] = row["steps_per_s"] / rows[0]["steps_per_s"]
+            first = next(r for r in rows if r["round"] == row["round"])
+            row["steps_per_s_vs_1_world"] = row["steps_per_s"] / first["steps_per_s"]
             print(_row_line(planner, row), flush=True)
+        if before:
+            for worlds in counts:
+                print(_median_ratios(planner, [r for r in rows if r["worlds"] == worlds]), flush=True)
         report["planners"][planner] = rows
         if before:
             report["baseline"][planner] = before
@@ -262,6 +272,16 @@ def _versus(planner: str, row: dict, before: dict) -> str:
     )
 
 
+def _median_ratios(planner: str, rounds: list[dict]) -> str:
+    whole = [r["vs_baseline"] for r in rounds]
+    steady = [r["steady_vs_baseline"] for r in rounds]
+    return (
+        f"{planner:>18} {rounds[0]['worlds']:>3} worlds, {len(rounds)} round(s): now / baseline median "
+        f"{np.median(whole):.2f}x (each {', '.join(f'{x:.2f}' for x in whole)}), steady state median "
+        f"{np.median(steady):.2f}x (each {', '.join(f'{x:.2f}' for x in steady)})"
+    )
+
+
 def _row_line(planner: str, row: dict) -> str:
     ceiling = (
         f"; plan() at batch {row['worlds']}: {row['ceiling_steps_per_s']:8.1f} steps/s "
@@ -270,7 +290,7 @@ def _row_line(planner: str, row: dict) -> str:
         else ""
     )
     return (
-        f"{planner:>18} {row['worlds']:>3} worlds / {row['world_processes']} proc: "
+        f"{planner:>18} {row['worlds']:>3} worlds / {row['world_processes']} proc, round {row['round']}: "
         f"{row['steps_per_s']:8.1f} steps/s in {row['steps']} steps ({row['steps_per_s_vs_1_world']:.2f}x 1 world), "
         f"steady {row['steady_steps_per_s']:8.1f} steps/s in {row['steady_steps']} steps over the last "
         f"{row['steady_seconds']:g} s, {row['miles_per_hour']:7.1f} mi/h, "

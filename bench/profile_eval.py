@@ -1,6 +1,6 @@
-"""cProfile over a real closed-loop evaluation: the server (its planning loop thread) and the mock worlds
-(one thread each, real WorldClients over Zenoh on loopback), in one process so that one script holds
-both profiles. Prints the top functions of each side by own time and by cumulative time.
+"""cProfile over a real closed-loop evaluation: the server (its planning loop thread and its outbox thread, which
+sends the replies) and the mock worlds (one thread each, real WorldClients over Zenoh on loopback), in one process
+so that one script holds every profile. Prints the top functions of each by own time and by cumulative time.
 
     python bench/profile_eval.py --planner bcssn --worlds 4 --episodes 8 --top 25
 """
@@ -16,6 +16,7 @@ from collections.abc import Callable
 
 from model.planners.registry import make_planner
 from server.closed_loop import free_endpoint
+from server.outbox import Outbox
 from server.server import Server
 from server.settings import ServerSettings
 from unity_protocol.messages import WorldHello
@@ -69,9 +70,16 @@ def main() -> int:
     args = parser.parse_args()
     endpoint = free_endpoint()
     server_profiles: list[cProfile.Profile] = []
+    outbox_profiles: list[cProfile.Profile] = []
     world_profiles: list[cProfile.Profile] = []
     server = Server(ServerSettings(listen=[endpoint], planner=args.planner), make_planner(args.planner))
-    server._loop = profiled(server._loop, server_profiles)  # the loop thread is the whole server side
+    server._loop = profiled(server._loop, server_profiles)  # the loop thread and the outbox's are the server side
+    send = Outbox._run
+
+    def profiled_send(outbox: Outbox) -> None:
+        profiled(lambda: send(outbox), outbox_profiles)()
+
+    Outbox._run = profiled_send
     hellos = world_hellos("profile", args.worlds, WorldHello(world_id="unset"))
     report, done, _ = collecting_report(False, args.episodes)
     with server:
@@ -88,7 +96,8 @@ def main() -> int:
         wall_s = time.perf_counter() - started
     steps = sum(m.steps for m in done)
     print(f"{args.planner}: {steps} steps in {wall_s:.1f} s ({steps / wall_s:.1f} steps/s), {args.worlds} worlds")
-    for side, profiles in (("server loop", server_profiles), ("worlds", world_profiles)):
+    sides = (("server loop", server_profiles), ("server outbox", outbox_profiles), ("worlds", world_profiles))
+    for side, profiles in sides:
         print(f"===== {side}: by own time\n{top(profiles, 'tottime', args.top)}")
         print(f"===== {side}: by cumulative time\n{top(profiles, 'cumulative', args.top)}")
     return 0
