@@ -27,6 +27,8 @@ from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
 from model.evaluation.result import Batching, EvalResult, RunSettings
 from model.evaluation.table import format_table
+from model.planners.base import PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
+from server.children import tied
 from server.settings import is_ready_line
 
 if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run has ended
@@ -148,6 +150,16 @@ class RunConfig:
         if one_world and self.worlds != 1:
             raise ValueError("--record-zarr writes one zarr from one world: use --worlds 1")
         self.planner_threads = args.planner_threads or default_planner_threads(self.world_processes)
+        if args.planner_micro_batch is not None and args.planner_micro_batch < 1:
+            raise ValueError(f"--planner-micro-batch must be >= 1, got {args.planner_micro_batch}")
+        self.planner_micro_batch = args.planner_micro_batch
+
+    def planner_env(self) -> dict[str, str]:
+        """The server's environment for its planner: threads, and the micro-batch where one was asked for."""
+        env = {"OMP_NUM_THREADS": str(self.planner_threads), PLANNER_THREADS_ENV: str(self.planner_threads)}
+        if self.planner_micro_batch is not None:
+            env[PLANNER_MICRO_BATCH_ENV] = str(self.planner_micro_batch)
+        return env
 
     def slots(self) -> list[int]:
         """Worlds per process, as even as possible."""
@@ -173,7 +185,7 @@ def run_replay(args: argparse.Namespace) -> int:
             ]
             if args.json:
                 command += ["--json", str(args.json)]
-            return subprocess.run(cli_command(*command), env=_child_env()).returncode
+            return subprocess.run(tied(cli_command(*command)), env=_child_env()).returncode
 
 
 def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> int:
@@ -190,9 +202,7 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
         stats_path = Path(tmp) / "server.json"
-        server_env = _child_env(
-            OMP_NUM_THREADS=str(config.planner_threads), BCSSN_PLANNER_THREADS=str(config.planner_threads)
-        )
+        server_env = _child_env(**config.planner_env())
         with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
             outcome = _run_worlds(args, config, endpoint)
         wall_s = time.perf_counter() - started
@@ -248,7 +258,11 @@ def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str) -> D
     world_env = _child_env(OMP_NUM_THREADS="1")
     processes = [
         subprocess.Popen(
-            world_command(args, endpoint, n, k), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=world_env
+            tied(world_command(args, endpoint, n, k)),
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=world_env,
         )
         for k, n in enumerate(config.slots())
     ]
@@ -312,7 +326,8 @@ def serving(command: list[str], env: dict[str, str] | None = None) -> Iterator[s
 def start_server(command: list[str], **popen: Any) -> tuple[subprocess.Popen, str]:
     """Start a ``bcssn-sim serve`` command as a child (``popen``: more Popen arguments) and return it with its
     ready line once it printed it; a server that exits or says anything else first is stopped, and raises."""
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, **popen)
+    # SIGINT on our death: the clean close that writes the recording's footer, as _stop sends.
+    server = subprocess.Popen(tied(command, "INT"), stdout=subprocess.PIPE, text=True, **popen)
     try:
         return server, _wait_ready(server)
     except BaseException:
