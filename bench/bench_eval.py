@@ -10,7 +10,8 @@ state one: the steps asked for after ``--warmup-seconds`` (every world's first m
 and the processes' warm-up lie before that mark), over the rest of the window.
 Ratios are to the 1-world figure of the same planner in the same run. The ceiling is ``planner.plan`` on a
 batch of N real inputs (rasters rendered beforehand for raster planners), timed in this process with the
-same number of threads as the server.
+same number of threads as the server and the same planner, so the same chunking of a batch into forward calls
+(``BCSSN_PLANNER_MICRO_BATCH``, printed with the row).
 
     python bench/bench_eval.py --seconds 10 --worlds 1,4,16,64 --json out/bench_eval.json
 
@@ -179,11 +180,22 @@ def measure_row(planner: str, worlds: int, args: argparse.Namespace) -> dict:
     ):
         row = closed_loop(endpoint, worlds, processes, args.seconds, args.warmup_seconds, f"bench-{planner}-{worlds}")
     row["planner_threads"] = threads
+    row["planner_micro_batch"] = _micro_batch()
     if args.ceiling_seconds > 0:
         row["ceiling_steps_per_s"] = forward_ceiling(planner, worlds, args.ceiling_seconds, threads)
         row["of_ceiling"] = row["steps_per_s"] / row["ceiling_steps_per_s"]
         row["steady_of_ceiling"] = row["steady_steps_per_s"] / row["ceiling_steps_per_s"]
     return row
+
+
+def _micro_batch() -> int | None:
+    """The rasters per forward call of a network planner, as the server's planner and the ceiling's read it (the
+    same environment, the same planner class, so the same chunking); None: a tree from before micro-batching."""
+    try:
+        from model.planners.base import planner_micro_batch
+    except ImportError:
+        return None
+    return planner_micro_batch()
 
 
 def measure_in_tree(tree: Path, planner: str, worlds: int, args: argparse.Namespace) -> dict:
@@ -284,7 +296,8 @@ def _median_ratios(planner: str, rounds: list[dict]) -> str:
 
 def _row_line(planner: str, row: dict) -> str:
     ceiling = (
-        f"; plan() at batch {row['worlds']}: {row['ceiling_steps_per_s']:8.1f} steps/s "
+        f"; plan() at batch {row['worlds']} (the server's planner class, forward calls of at most "
+        f"{row.get('planner_micro_batch') or 'all'}): {row['ceiling_steps_per_s']:8.1f} steps/s "
         f"({row['of_ceiling']:.0%} reached, steady {row['steady_of_ceiling']:.0%})"
         if "ceiling_steps_per_s" in row
         else ""
