@@ -7,6 +7,7 @@ episode ids to whichever world is free (``model.evaluation.dispatch``), stop the
 """
 
 import argparse
+import math
 import os
 import select
 import signal
@@ -25,7 +26,7 @@ from bridge.endpoints import free_port
 from model.evaluation.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
 from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
-from model.evaluation.result import Batching, EvalResult, RunSettings
+from model.evaluation.result import Batching, EvalResult, ProgressiveResult, RunSettings
 from model.evaluation.table import format_table
 from model.planners.base import PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
 from server.children import tied
@@ -141,6 +142,15 @@ class RunConfig:
             raise ValueError(f"--world-processes must be >= 1, got {args.world_processes}")
         if args.miles is not None and not args.miles > 0:
             raise ValueError(f"--miles must be > 0, got {args.miles}")
+        if args.miles is not None and not math.isfinite(args.miles):
+            raise ValueError(f"--miles must be a finite number of miles, got {args.miles}")
+        if args.seed < 0:
+            raise ValueError(f"--seed must be >= 0 (episode i uses seed SEED + i), got {args.seed}")
+        if args.planner_threads is not None and args.planner_threads < 1:
+            raise ValueError(f"--planner-threads must be >= 1, got {args.planner_threads}")
+        from world.scenarios import episode_spec  # the suite (and numpy) once a run starts, not for --help
+
+        episode_spec(args.scenario, args.seed, 0)  # an unknown scenario fails here, not in every world
         self.target = (
             EpisodeTarget(miles=args.miles) if args.miles is not None else EpisodeTarget(episodes=args.episodes)
         )
@@ -169,6 +179,14 @@ class RunConfig:
 
 def run_replay(args: argparse.Namespace) -> int:
     """``eval --replay``: a server and one replay world (``world --replay``) as two processes over Zenoh."""
+    try:
+        return _run_replay(args)
+    except ServerStartError as exc:
+        print(f"bcssn-sim: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run_replay(args: argparse.Namespace) -> int:
     endpoint = args.listen or free_endpoint()
     with tempfile.TemporaryDirectory(prefix="bcssn-replay-") as tmp:
         with serving(server_command(args, endpoint, Path(tmp) / "server.json", None)):
@@ -200,13 +218,6 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         return 2
     endpoint = args.listen or free_endpoint()
     started = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
-        stats_path = Path(tmp) / "server.json"
-        server_env = _child_env(**config.planner_env())
-        with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
-            outcome = _run_worlds(args, config, endpoint)
-        wall_s = time.perf_counter() - started
-        stats = _server_stats(stats_path)
     run = RunSettings(
         scenario=args.scenario,
         seed=args.seed,
@@ -217,12 +228,32 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         ego_model=args.ego_model,
         perception=args.perception,
     )
+    checkpoint = None if args.checkpoint is None else str(args.checkpoint)
+    partial = (
+        None
+        if args.json is None
+        else ProgressiveResult(
+            args.json,
+            lambda episodes: EvalResult.build(args.planner, run, episodes, label=args.label, checkpoint=checkpoint),
+        )
+    )
+    with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
+        stats_path = Path(tmp) / "server.json"
+        server_env = _child_env(**config.planner_env())
+        try:
+            with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
+                outcome = _run_worlds(args, config, endpoint, partial)
+        except ServerStartError as exc:
+            print(f"bcssn-sim: {exc}", file=sys.stderr)
+            return 2
+        wall_s = time.perf_counter() - started
+        stats = _server_stats(stats_path)
     result = EvalResult.build(
         stats.planner if stats else args.planner,
         run,
         outcome.episodes,
         label=args.label,
-        checkpoint=None if args.checkpoint is None else str(args.checkpoint),
+        checkpoint=checkpoint,
         rerun_episodes=outcome.rerun,
         missing_episodes=outcome.missing,
         episodes_beyond_target=outcome.beyond_target,
@@ -254,7 +285,9 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     return 0
 
 
-def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str) -> DispatchOutcome:
+def _run_worlds(
+    args: argparse.Namespace, config: RunConfig, endpoint: str, partial: ProgressiveResult | None
+) -> DispatchOutcome:
     world_env = _child_env(OMP_NUM_THREADS="1")
     processes = [
         subprocess.Popen(
@@ -275,6 +308,8 @@ def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str) -> D
 
     def progress(metrics: EpisodeMetrics) -> None:  # in miles: episodes beyond the target fill the bar, no more
         bar.update(1 if total is not None else min(metrics.miles, bar.total - bar.n))
+        if partial is not None:
+            partial.add(metrics)
 
     try:
         return Dispatcher(processes, config.slots(), config.target, progress).run()
@@ -335,18 +370,29 @@ def start_server(command: list[str], **popen: Any) -> tuple[subprocess.Popen, st
         raise
 
 
+class ServerStartError(RuntimeError):
+    """The server child did not get ready: it exited (its own error is on stderr, above), stayed silent, or
+    printed something other than its ready line."""
+
+
 def _wait_ready(server: subprocess.Popen) -> str:
     """The server prints one line once its session is open; silence or anything else is a failed start."""
     assert server.stdout is not None, "started with stdout=PIPE"
     readable, _, _ = select.select([server.stdout], [], [], SERVER_READY_TIMEOUT_S)
     if not readable:
-        raise RuntimeError(
+        raise ServerStartError(
             f"the server printed nothing within {SERVER_READY_TIMEOUT_S:.0f} s (exit code {server.poll()})"
         )
     line = server.stdout.readline()
+    if not line:  # end of its output: it is exiting, and has said why on its stderr
+        try:
+            code: int | None = server.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            code = None
+        raise ServerStartError(f"the server exited with code {code} before it was ready (its error is above)")
     if not is_ready_line(line):
         # Anything else on its stdout first (the web viewer's URL once was) is a server that broke the contract.
-        raise RuntimeError(
+        raise ServerStartError(
             f"the server's first line was not its ready line (exit code {server.poll()}): {line.strip()!r}"
         )
     return line.strip()

@@ -84,3 +84,46 @@ def test_python_dash_m_runs_the_same_cli():
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("usage: bcssn-sim protocol ")
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["serve", "--listen", "nonsense", "--planner", "constant-velocity", "--no-record"],
+            "'nonsense' is not a Zenoh endpoint",
+        ),
+        (["world", "--connect", "tcp:127.0.0.1", "--episodes", "1"], "'tcp:127.0.0.1' is not a Zenoh endpoint"),
+        (
+            ["eval", "--listen", "bogus/127.0.0.1:1", "--planner", "expert"],
+            "'bogus/127.0.0.1:1' is not a Zenoh endpoint",
+        ),
+        (["lane-keeping", "--planner", "expert", "--episodes", "0"], "--episodes: 0 is not a positive integer"),
+        (["lane-keeping", "--planner", "expert", "--seed", "-1"], "--seed: -1 is not a non-negative integer"),
+    ],
+)
+def test_careless_arguments_get_one_line_and_exit_2_before_anything_starts(argv, message, capsys):
+    """Found from outside: a malformed endpoint was a zenoh.ZError traceback, --episodes 0 a nan fit."""
+    with pytest.raises(SystemExit) as exited:
+        build_parser().parse_args(argv)
+    assert exited.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_train_on_a_path_that_is_no_dataset_says_so_in_one_line(tmp_path, capsys):
+    from bcssn_sim.cli import main
+
+    argv = ["train", "--model", "bcssn", "--data", str(tmp_path / "none.zarr"), "--val", str(tmp_path / "none.zarr")]
+    assert main([*argv, "--out", str(tmp_path / "out")]) == 2
+    assert "not an l5kit zarr or dataset directory" in capsys.readouterr().out
+
+
+def test_replay_and_report_of_a_binary_file_say_what_it_is_not(tmp_path, capsys):
+    from bcssn_sim.cli import main
+
+    junk = tmp_path / "junk.rrd"
+    junk.write_bytes(bytes(range(256)) * 20)
+    assert main(["replay", str(junk), "--summary"]) == 2
+    assert "is not a readable Rerun recording" in capsys.readouterr().err
+    assert main(["report", str(junk), "--out", str(tmp_path / "table")]) == 2
+    assert "is not a bcssn-sim eval result (bcssn-sim eval --json): not UTF-8 text" in capsys.readouterr().err

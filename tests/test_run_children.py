@@ -9,6 +9,8 @@ import time
 import pytest
 from child_processes import marked_env, processes_with, read_line_containing, wait_gone
 
+from model.evaluation.result import EvalResult
+from model.evaluation.table import format_table
 from server.closed_loop import cli_command
 
 
@@ -34,3 +36,46 @@ def test_an_eval_stopped_mid_run_leaves_no_server_or_world_behind(stop):
     finally:
         for pid, _ in processes_with(marker):
             subprocess.run(["kill", "-9", str(pid)], check=False)
+
+
+@pytest.mark.timeout(240)
+def test_a_long_eval_keeps_what_it_finished_readable_while_it_runs_and_after_it_is_killed(tmp_path):
+    """Found from outside: an eval of 100 miles (hours here) that is stopped leaves nothing; the JSON came at
+    the end only. Now the finished prefix of episodes is written as it goes, marked incomplete."""
+    env, marker = marked_env()
+    out = tmp_path / "eval.json"
+    command = cli_command(
+        "eval", "--planner", "constant-velocity", "--episodes", "400", "--worlds", "2", "--world-processes", "1",
+        "--no-record", "--json", str(out),
+    )  # fmt: skip
+    run = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
+    try:
+        deadline = time.monotonic() + 150.0
+        while not out.exists() and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert out.exists(), "no partial result within 150 s"
+        run.send_signal(signal.SIGKILL)
+        run.wait(timeout=60)
+        partial = EvalResult.read(out)
+        assert not partial.complete
+        assert [e.episode_id for e in partial.episodes] == list(range(len(partial.episodes)))
+        assert 0 < len(partial.episodes) < 400 and partial.miles == pytest.approx(
+            sum(e.miles for e in partial.episodes)
+        )
+        assert "INCOMPLETE" in format_table(partial)
+    finally:
+        for pid, _ in processes_with(marker):
+            subprocess.run(["kill", "-9", str(pid)], check=False)
+
+
+@pytest.mark.timeout(120)
+def test_a_server_that_cannot_start_is_one_line_after_its_own_error_not_a_traceback(tmp_path):
+    """Found from outside: `eval --checkpoint MISSING` printed the server's clear error, then a traceback."""
+    command = cli_command(
+        "eval", "--planner", "network", "--checkpoint", str(tmp_path / "none.safetensors"), "--episodes", "1",
+        "--no-record",
+    )  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, timeout=100)
+    assert done.returncode == 2
+    assert "no checkpoint at" in done.stderr and "bcssn-sim: the server exited with code 2 before" in done.stderr
+    assert "Traceback" not in done.stderr
