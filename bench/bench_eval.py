@@ -296,8 +296,8 @@ def _median_ratios(planner: str, rounds: list[dict]) -> str:
 
 def _row_line(planner: str, row: dict) -> str:
     ceiling = (
-        f"; plan() at batch {row['worlds']} (the server's planner class, forward calls of at most "
-        f"{row.get('planner_micro_batch') or 'all'}): {row['ceiling_steps_per_s']:8.1f} steps/s "
+        f"; plan() at batch {row['worlds']} (the server's planner, micro-batch {row.get('planner_micro_batch') or '-'}"
+        f" for networks): {row['ceiling_steps_per_s']:8.1f} steps/s "
         f"({row['of_ceiling']:.0%} reached, steady {row['steady_of_ceiling']:.0%})"
         if "ceiling_steps_per_s" in row
         else ""
