@@ -14,7 +14,6 @@ import logging
 import os
 import queue
 import socket
-import sys
 import threading
 import time
 import uuid
@@ -60,10 +59,6 @@ log = logging.getLogger(__name__)
 
 CAPABILITIES = ["lockstep", "streaming", "camera-perception", "batched-planning", "server-scoped-keys", "map-reuse"]
 SWEEP_INTERVAL_S = 1.0
-# While the loop computes, a thread back from Zenoh (the outbox after each reply and drop, Zenoh's callbacks with
-# the next queries) waits for the GIL until the interpreter's switch interval forces a hand-over: 5 ms by default,
-# several per reply. 0.5 ms measured 1.07-1.21x more steps/s at 16 constant-velocity worlds (bench_eval, 3 rounds).
-SWITCH_INTERVAL_S = 0.0005
 _EXPECTED = {
     "hello": WorldHello,
     "step": Observation,
@@ -160,7 +155,6 @@ class Server:
         self._stop = threading.Event()
         self._session: zenoh.Session | None = None
         self._outbox: Outbox | None = None  # replies and puts leave through it, off the loop thread
-        self._switch_interval_before_s = sys.getswitchinterval()  # the process's, put back on stop
         self._entities: list[Any] = []
         self._thread: threading.Thread | None = None
         self._next_sweep_s = 0.0
@@ -170,8 +164,6 @@ class Server:
         s = self.settings
         listen = s.listen_endpoints
         self._session = open_session(s.zenoh_mode, listen=listen, connect=s.connect or None, config_file=s.zenoh_config)
-        self._switch_interval_before_s = sys.getswitchinterval()
-        sys.setswitchinterval(min(SWITCH_INTERVAL_S, self._switch_interval_before_s))
         self._outbox = Outbox(self._session)
         try:
             self._entities = self._declare(self._session)
@@ -225,7 +217,6 @@ class Server:
         if self._session is not None:
             self._session.close()
             self._session = None
-            sys.setswitchinterval(self._switch_interval_before_s)
         if self.recorder is not None:
             self.recorder.close()
 

@@ -4,18 +4,14 @@ And the interpreter's switch interval that lets the outbox take the GIL back pro
 it runs."""
 
 import queue
-import sys
 from collections.abc import Iterator
 
 import pytest
 import zenoh
 
 from bridge.session import open_session
-from model.planners.registry import make_planner
 from server.closed_loop import free_endpoint
 from server.outbox import Outbox
-from server.server import SWITCH_INTERVAL_S, Server
-from server.settings import ServerSettings
 
 KEY = "bcssn/test/outbox"
 WITHIN_S = 30.0  # a liveness bound on a loaded machine, not a speed claim
@@ -96,11 +92,3 @@ def test_puts_keep_their_order_with_replies_and_go_out_after_close(router):
         outbox.reply(query, KEY, b"inline")  # after close: in this thread, not lost
         assert answers(receiver) == [b"inline"]
         subscriber.undeclare()
-
-
-def test_the_server_shortens_the_switch_interval_while_it_runs_and_puts_it_back():
-    before = sys.getswitchinterval()
-    settings = ServerSettings(listen=[free_endpoint()], planner="constant-velocity", recording=False)
-    with Server(settings, make_planner("constant-velocity")):
-        assert sys.getswitchinterval() <= SWITCH_INTERVAL_S
-    assert sys.getswitchinterval() == before
