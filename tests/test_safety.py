@@ -9,7 +9,7 @@ from model.planners.base import PlanningInput
 from model.planners.constant_velocity import ConstantVelocityPlanner
 from model.planners.expert import ExpertPlanner
 from model.planners.prediction import lane_following_idm
-from model.planners.safety import SafetyConfig, SafetyLayer, _overlap, check_plan
+from model.planners.safety import SafetyConfig, SafetyLayer, VehicleLimits, _overlap, check_plan
 from model.scene import RoadMap, SceneFrame, ego_to_world
 from unity_protocol.messages import VehicleParams
 
@@ -264,3 +264,26 @@ def test_a_plan_at_a_speed_a_little_off_the_egos_passes_and_sustained_demands_pa
     assert pushed.intervened and pushed.reason.startswith("infeasible: acceleration"), pushed
     braked = check_plan(straight_plan(8.5, -15.0), item, config)
     assert braked.intervened and braked.reason.startswith("infeasible: braking"), braked
+
+
+def test_a_plan_a_little_beyond_full_drive_is_retimed_along_its_path_not_braked():
+    """Found in a 100-mile eval (fast_follower seed 89): BCSSN's plans asked 1-4 m more than full drive reaches
+    in 1.2 s, the layer replaced them with the expert's braking fallback 11 times in a row, the ego slowed from
+    10.2 to 7.2 m/s, and the fast follower ran into it. A plan beyond the vehicle's reach keeps its path and
+    is driven at full drive instead, where that is collision-free."""
+    vehicle = VehicleParams()
+    layer, item = (
+        SafetyLayer(ConstantVelocityPlanner()),
+        PlanningInput(scene(0.0, 9.0), straight_road(), vehicle=vehicle),
+    )
+    beyond = straight_plan(12.0, 0.0)  # 3 m/s faster than the ego at once: beyond what full drive reaches
+    assert check_plan(beyond, item, SafetyConfig()).reason.startswith("infeasible: acceleration")
+    layer.inner = type("Fixed", (), {"name": "fixed", "needs_raster": False, "plan": lambda self, b: beyond[None]})()
+    (plan,) = layer.plan([item])
+    decision = layer.last_decisions[0]
+    assert decision.intervened and decision.reason.endswith("retimed to the vehicle's reach"), decision
+    assert not check_plan(plan, item, SafetyConfig()).intervened  # what it drives is feasible and free
+    np.testing.assert_allclose(plan[:, 1:], 0.0, atol=1e-9)  # the plan's own path (straight ahead)
+    t = 0.1 * np.arange(1, 13)
+    full_drive_x = 9.0 * t + 0.5 * VehicleLimits.of(vehicle).max_accel_mps2 * t**2
+    np.testing.assert_allclose(plan[:, 0], np.minimum(beyond[:, 0], full_drive_x), rtol=1e-9)  # no braking

@@ -14,8 +14,10 @@ within the brakes and the tyres, acceleration within what the drive force leaves
 (dynamics.forces), and jerk within ``max_jerk_mps3``; each with a tolerance, since a learned plan is
 noisy at 0.1 s.
 
-The fallback is the expert's longitudinal logic on the route (stay in lane, IDM brake to the safe
-speed); where that plan collides too, a straight stop at the tyres' limit. Decisions are kept per
+A plan whose only fault is its timing along its path (beyond full drive, or short of full braking, from
+the ego's speed) is first retimed to the vehicle's reach along that path (``within_reach``) and kept if that
+passes every check. Otherwise the fallback is the expert's longitudinal logic on the route (stay in lane,
+IDM brake to the safe speed); where that plan collides too, a straight stop at the tyres' limit. Decisions are kept per
 batch in ``last_decisions`` (for the action's metadata, the recording and eval's interventions).
 """
 
@@ -80,6 +82,7 @@ class SafetyDecision:
     action: Literal["passed", "replaced"]
     reason: str
     ttc_s: float | None = None
+    retimable: bool = False  # its only fault is the timing along its path (reach_violation)
 
     @property
     def intervened(self) -> bool:
@@ -103,10 +106,23 @@ class SafetyLayer:
         for i, item in enumerate(batch):
             decision = check_plan(plans[i], item, self.config)
             if decision.intervened:
-                plans[i] = self._fallback(item)
+                plans[i], decision = self._replacement(plans[i], item, decision)
             decisions.append(decision)
         self.last_decisions = decisions
         return plans
+
+    def _replacement(
+        self, plan: np.ndarray, item: PlanningInput, decision: SafetyDecision
+    ) -> tuple[np.ndarray, SafetyDecision]:
+        """A plan whose only fault is its timing (beyond full drive or short of full braking from the ego's
+        speed; a raster network does not see that speed) keeps its path at the vehicle's reach, where that is
+        feasible and collision-free: braking instead of a little too much drive gets the ego rear-ended.
+        Anything else goes to the fallback."""
+        if decision.retimable:
+            retimed = within_reach(plan, item.scene.ego_speed_mps, VehicleLimits.of(vehicle_of(item)))
+            if not check_plan(retimed, item, self.config).intervened:
+                return retimed, replace(decision, reason=f"{decision.reason}; retimed to the vehicle's reach")
+        return self._fallback(item), decision
 
     def _fallback(self, item: PlanningInput) -> np.ndarray:
         try:
@@ -120,9 +136,13 @@ class SafetyLayer:
 
 def check_plan(plan: np.ndarray, item: PlanningInput, config: SafetyConfig) -> SafetyDecision:
     """The verdict on one (12, 3) ego-frame plan."""
-    infeasible = feasibility_violation(plan, item.scene, VehicleLimits.of(vehicle_of(item)), config)
+    limits = VehicleLimits.of(vehicle_of(item))
+    infeasible = feasibility_violation(plan, item.scene, limits, config)
     if infeasible is not None:
         return SafetyDecision("replaced", f"infeasible: {infeasible}")
+    unreachable = reach_violation(plan, item.scene.ego_speed_mps, limits, config)
+    if unreachable is not None:
+        return SafetyDecision("replaced", f"infeasible: {unreachable}", retimable=True)
     ttc = collision_ttc_s(plan, item, config)
     if ttc is not None:
         return SafetyDecision("replaced", "collision", ttc)
@@ -135,10 +155,10 @@ def feasibility_violation(
     """The first of ``limits`` the plan exceeds ('curvature', 'lateral acceleration', ...), or None.
 
     Longitudinally, the plan's own accelerations and jerk are taken over ``smoothing_s`` windows (a learned
-    plan's 0.1 s steps are noisy), and its start is judged by reach: from the ego's speed now, at full drive
-    or full braking, the vehicle must get within ``reach_tolerance_m`` of every waypoint's arc length (a
-    raster network cannot see the ego's speed, so its first step's speed is often off by a few m/s, which a
-    controller absorbs)."""
+    plan's 0.1 s steps are noisy); its start is judged by reach, apart (``reach_violation``): from the ego's
+    speed now, at full drive or full braking, the vehicle must get within ``reach_tolerance_m`` of every
+    waypoint's arc length (a raster network cannot see the ego's speed, so its first step's speed is often off
+    by a few m/s, which a controller absorbs)."""
     dt, tol = TRAJECTORY_DT_S, config.tolerance
     points = np.vstack([[0.0, 0.0], plan[:, :2]])
     distance = np.linalg.norm(np.diff(points, axis=0), axis=1)
@@ -160,21 +180,48 @@ def feasibility_violation(
     jerk = np.abs(np.diff(accel)) / (window * dt)
     if jerk.size and jerk.max() > config.max_jerk_mps3:
         return f"jerk {jerk.max():.0f} m/s^3"
-    return _unreachable(np.cumsum(distance), scene.ego_speed_mps, limits, config)
+    return None
 
 
-def _unreachable(arc_m: np.ndarray, speed_mps: float, limits: VehicleLimits, config: SafetyConfig) -> str | None:
-    """Whether waypoints at arc lengths ``arc_m`` (t = 0.1 .. 1.2 s) lie beyond what full drive or full braking
-    from ``speed_mps`` reaches, by more than the tolerance."""
-    t = TRAJECTORY_DT_S * np.arange(1, len(arc_m) + 1)
-    farthest = speed_mps * t + 0.5 * limits.max_accel_mps2 * t**2
-    stop_s = speed_mps / limits.max_decel_mps2
-    nearest = np.where(t < stop_s, speed_mps * t - 0.5 * limits.max_decel_mps2 * t**2, 0.5 * speed_mps * stop_s)
+def reach_violation(plan: np.ndarray, speed_mps: float, limits: VehicleLimits, config: SafetyConfig) -> str | None:
+    """Whether the plan's waypoints (t = 0.1 .. 1.2 s) lie, along its path, beyond what full drive or full
+    braking from ``speed_mps`` reaches, by more than the tolerance."""
+    arc_m = _path_arc_m(plan)[1:]
+    nearest, farthest = _reach_m(speed_mps, limits)
     if (arc_m - farthest).max() > config.reach_tolerance_m:
         return f"acceleration: {(arc_m - farthest).max():.1f} m beyond full drive from {speed_mps:.1f} m/s"
     if (nearest - arc_m).max() > config.reach_tolerance_m:
         return f"braking: {(nearest - arc_m).max():.1f} m short of full braking from {speed_mps:.1f} m/s"
     return None
+
+
+def within_reach(plan: np.ndarray, speed_mps: float, limits: VehicleLimits) -> np.ndarray:
+    """``plan``'s path (ego frame, (12, 3)) with each waypoint moved along it to within what full braking and
+    full drive from ``speed_mps`` reach at its time, never backwards; past the path's end it goes on straight."""
+    nearest, farthest = _reach_m(speed_mps, limits)
+    arc = _path_arc_m(plan)
+    target = np.maximum.accumulate(np.clip(arc[1:], nearest, farthest))
+    points = np.vstack([[0.0, 0.0], plan[:, :2]])
+    yaw = np.unwrap(np.concatenate([[0.0], plan[:, 2]]))
+    beyond = np.maximum(target - arc[-1], 0.0)
+    x = np.interp(target, arc, points[:, 0]) + beyond * np.cos(yaw[-1])
+    y = np.interp(target, arc, points[:, 1]) + beyond * np.sin(yaw[-1])
+    return np.stack([x, y, np.interp(target, arc, yaw)], axis=1)
+
+
+def _path_arc_m(plan: np.ndarray) -> np.ndarray:
+    """(13,) arc length along the plan from the ego (0) through its 12 waypoints."""
+    points = np.vstack([[0.0, 0.0], plan[:, :2]])
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+
+
+def _reach_m(speed_mps: float, limits: VehicleLimits) -> tuple[np.ndarray, np.ndarray]:
+    """(12,) each, at t = 0.1 .. 1.2 s: the arc length full braking (to a stop) and full drive reach."""
+    t = TRAJECTORY_DT_S * np.arange(1, TRAJECTORY_STEPS + 1)
+    farthest = speed_mps * t + 0.5 * limits.max_accel_mps2 * t**2
+    stop_s = speed_mps / limits.max_decel_mps2
+    nearest = np.where(t < stop_s, speed_mps * t - 0.5 * limits.max_decel_mps2 * t**2, 0.5 * speed_mps * stop_s)
+    return nearest, farthest
 
 
 def collision_ttc_s(plan: np.ndarray, item: PlanningInput, config: SafetyConfig) -> float | None:
