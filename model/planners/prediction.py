@@ -138,16 +138,21 @@ def lane_following_idm(
     s, speed = view.s_m.copy(), view.speed_mps.copy()
     desired = np.maximum(np.where(on_lane, np.array(road_map.speed_limits_mps)[assigned], 0.0), speed)
     s_history = np.zeros((len(times_s), n))
+    rows = np.arange(n)
     for k in range(len(times_s)):
         t = k * dt
-        # Where everyone is along each lane agent's lane (rows: that agent; columns: everyone), and how fast.
+        # Where everyone is along each lane agent's lane (rows: that agent; columns: everyone); the speed along
+        # it of each row's leader only.
         along = np.where(on_lane[None], s[None] + view.offset_m, view.along_m + view.speed_along_mps * t)
-        speed_along = np.where(on_lane[None], speed[None] * view.heading_cos, view.speed_along_mps)
         gaps = np.where(view.in_lane & (along > s[:, None]), along - s[:, None] - view.reach_m, np.inf)
         leader = np.argmin(gaps, axis=1)
-        rows = np.arange(n)
-        accel = idm_acceleration(speed, desired, gaps[rows, leader], speed - speed_along[rows, leader], driver)
-        new_speed = np.maximum(0.0, speed + np.clip(accel, -driver.max_decel_mps2, driver.max_accel_mps2) * dt)
+        leader_speed = np.where(
+            on_lane[leader], speed[leader] * view.heading_cos[rows, leader], view.speed_along_mps[rows, leader]
+        )
+        accel = idm_acceleration(speed, desired, gaps[rows, leader], speed - leader_speed, driver)
+        # np.clip's Python wrapper costs more than the arithmetic on ~20 agents; maximum then minimum is the same
+        limited = np.minimum(np.maximum(accel, -driver.max_decel_mps2), driver.max_accel_mps2)
+        new_speed = np.maximum(0.0, speed + limited * dt)
         s, speed = s + 0.5 * (speed + new_speed) * dt, new_speed
         s_history[k] = s
     xy, yaw = free.xy_m.copy(), np.array(free.yaw_rad, dtype=np.float64)
@@ -181,6 +186,7 @@ class _LaneView:
 def _lane_view(scene: SceneFrame, paths: dict[int, Path], assigned: np.ndarray) -> _LaneView:
     n = len(assigned)
     along, across, cos, half_along, half_across = (np.zeros((n, n)) for _ in range(5))
+    unit = np.zeros((n, n, 2))  # the direction of row i's lane where agent j is on it (zeros: rows on no lane)
     for lane, path in paths.items():
         rows = assigned == lane
         a, c = project(path, scene.agents_xy_m)
@@ -188,9 +194,10 @@ def _lane_view(scene: SceneFrame, paths: dict[int, Path], assigned: np.ndarray) 
         ha, hc = box_half_extents(scene.agents_yaw_rad - path_yaw, scene.agents_extent_m)
         along[rows], across[rows], half_along[rows], half_across[rows] = a, c, ha, hc
         cos[rows] = np.cos(scene.agents_yaw_rad - path_yaw)
+        unit[rows] = np.stack([np.cos(path_yaw), np.sin(path_yaw)], axis=-1)
     own = np.arange(n)
     s, d = along[own, own], across[own, own]
-    speed_along = np.einsum("ijk,jk->ij", _unit(scene, along, paths, assigned), scene.agents_velocity_mps)
+    speed_along = np.einsum("ijk,jk->ij", unit, scene.agents_velocity_mps)
     speed = np.maximum(0.0, speed_along[own, own])
     on_lane = assigned >= 0
     distance = np.linalg.norm(scene.agents_xy_m[:, None] - scene.agents_xy_m[None], axis=-1)
@@ -212,14 +219,3 @@ def _lane_view(scene: SceneFrame, paths: dict[int, Path], assigned: np.ndarray) 
         d_m=np.where(on_lane, d, 0.0),
         speed_mps=np.where(on_lane, speed, 0.0),
     )
-
-
-def _unit(scene: SceneFrame, along: np.ndarray, paths: dict[int, Path], assigned: np.ndarray) -> np.ndarray:
-    """(N, N, 2): the direction of lane agent i's lane where agent j is on it (zeros for rows on no lane)."""
-    n = len(assigned)
-    directions = np.zeros((n, n, 2))
-    for lane, path in paths.items():
-        rows = np.flatnonzero(assigned == lane)
-        yaw = pose_at(path, along[rows].ravel())[1].reshape(len(rows), n)
-        directions[rows] = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
-    return directions
