@@ -1,6 +1,8 @@
 """The mock world's own step, without Zenoh or a server: CPU time per step of ``MockWorld.observation`` +
 ``apply`` + the Observation's wire encoding (what a world process spends per step besides waiting), with the
-constant-velocity planner's action computed in-process and not counted.
+constant-velocity planner's action (or ``--planner``'s) computed in-process and not counted. Each round also
+hashes every encoded Observation and every episode's metrics: the digests of both trees must be equal (outcomes
+bit-identical), else the bench exits 1.
 
 ``--baseline-tree DIR`` (a checkout of an earlier commit): rounds alternate between DIR's code and this tree's,
 each round in a fresh process, so both see the same machine load; the ratio of the medians is printed.
@@ -9,6 +11,7 @@ each round in a fresh process, so both see the same machine load; the ratio of t
 """
 
 import argparse
+import hashlib
 import json
 import os
 import statistics
@@ -18,8 +21,9 @@ import time
 from pathlib import Path
 
 
-def measure(episodes: int) -> float:
-    """CPU ms per world step (observation, encode, apply) over the suite's first ``episodes`` episodes."""
+def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[float, str]:
+    """CPU ms per world step (observation, encode, apply) over the suite's first ``episodes`` episodes, and a
+    digest of every encoded observation and every episode's metrics (not timed)."""
     from bridge.convert import road_map_from_message
     from model.planners.registry import make_planner
     from unity_protocol.codec import encode
@@ -27,46 +31,62 @@ def measure(episodes: int) -> float:
     from world.scenarios import episode_spec
     from world.sim import MockWorld
 
-    world, planner, spent, steps = MockWorld(), make_planner("constant-velocity"), 0.0, 0
+    world, planner, spent, steps = MockWorld(), make_planner(planner_name), 0.0, 0
+    digest = hashlib.sha256()
     for episode in range(episodes):
         world.reset(*episode_spec("all", 0, episode), episode)
         road_map = road_map_from_message(world.map_message("bench"))
         while not world.done:
             started = time.process_time()
             observation = world.observation("bench")
-            encode(observation)
+            wire = encode(observation)
             spent += time.process_time() - started
+            digest.update(wire)
             action = plan_action(planner, observation, road_map)
             started = time.process_time()
             world.apply(action)
             spent += time.process_time() - started
             steps += 1
-    return 1000.0 * spent / steps
+        digest.update(world.episode_metrics.model_dump_json().encode())
+    return 1000.0 * spent / steps, digest.hexdigest()
 
 
-def one_round(tree: Path | None, episodes: int) -> float:
+def one_round(tree: Path | None, episodes: int, planner: str) -> tuple[float, str]:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     if tree is not None:
         env["PYTHONPATH"] = str(tree)
     code = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import bench_world_step as b; "
-    code += f"print(b.measure({episodes}))"
+    code += f"print(*b.measure({episodes}, {planner!r}))"
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tree or Path.cwd(), check=True, capture_output=True)
-    return float(out.stdout.decode().split()[-1])
+    ms, digest = out.stdout.decode().split()[-2:]
+    return float(ms), digest
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--planner", default="constant-velocity", help="the in-process planner (not timed)")
     parser.add_argument("--baseline-tree", type=Path)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    now, before = [], []
+    now, before, digests = [], [], set()
     for _ in range(args.rounds):
         if args.baseline_tree:
-            before.append(one_round(args.baseline_tree, args.episodes))
-        now.append(one_round(None, args.episodes))
-    report = {"benchmark": "world_step", "episodes": args.episodes, "ms_per_step": now}
+            ms, digest = one_round(args.baseline_tree, args.episodes, args.planner)
+            before.append(ms)
+            digests.add(digest)
+        ms, digest = one_round(None, args.episodes, args.planner)
+        now.append(ms)
+        digests.add(digest)
+    identical = len(digests) == 1
+    report = {
+        "benchmark": "world_step",
+        "episodes": args.episodes,
+        "planner": args.planner,
+        "ms_per_step": now,
+        "outcomes_identical": identical,
+    }
     print(
         f"world step: median {statistics.median(now):.3f} ms CPU over {args.rounds} rounds {[round(x, 3) for x in now]}"
     )
@@ -79,7 +99,8 @@ def main() -> int:
         from model.evaluation.files import write_atomic
 
         write_atomic(args.json, json.dumps(report, indent=2) + "\n")
-    return 0
+    print(f"outcomes: {'bit-identical across rounds and trees' if identical else 'DIFFER'} ({len(digests)} digests)")
+    return 0 if identical else 1
 
 
 if __name__ == "__main__":

@@ -102,24 +102,26 @@ def _project(
     """(s, d) of each row of ``pts`` (M, 2) on the nearer of its two candidate segments: ``candidates`` (M, 2)
     index ``points``; ``local`` are the same segments in their own path's numbering, whose first and
     ``last_segment`` extend to infinity."""
+    after = candidates + 1
     a = points[candidates]
-    seg = points[candidates + 1] - a
-    seg_len = s_points[candidates + 1] - s_points[candidates]
+    seg = points[after] - a
+    seg_len = s_points[after] - s_points[candidates]
     rel = pts[:, None, :] - a
     t = np.sum(rel * seg, axis=-1) / seg_len**2
-    t = np.clip(t, np.where(local == 0, -np.inf, 0.0), np.where(local == last_segment, np.inf, 1.0))
+    # np.clip's bounds, without its Python wrapper (this runs every traffic step)
+    t = np.minimum(np.maximum(t, np.where(local == 0, -np.inf, 0.0)), np.where(local == last_segment, np.inf, 1.0))
     dist2 = np.sum((rel - t[..., None] * seg) ** 2, axis=-1)
-    pick = np.argmin(dist2, axis=1)
-    rows = np.arange(len(pts))
-    k, t, seg, rel, seg_len = (
-        candidates[rows, pick],
-        t[rows, pick],
-        seg[rows, pick],
-        rel[rows, pick],
-        seg_len[rows, pick],
-    )
+    pick = np.argmin(dist2, axis=1) + np.arange(0, 2 * len(pts), 2)  # into the (M * 2) candidates, flattened
+    k, t, seg_len = candidates.ravel()[pick], t.ravel()[pick], seg_len.ravel()[pick]
+    seg, rel = seg.reshape(-1, 2)[pick], rel.reshape(-1, 2)[pick]
     cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
     return s_points[k] + t * seg_len, cross / seg_len
+
+
+# The bundle's nearest-vertex tree lifts path k's points to height k * _PATH_SEPARATION_M: no point of another
+# path is nearer to a query at that height than any of path k's (coordinates are within 1e6 m, the wire's
+# bound), and within a path the squared distances are the same sums as in the plane, to the bit (dz = 0).
+_PATH_SEPARATION_M = 1e7
 
 
 @dataclass(frozen=True)
@@ -135,43 +137,68 @@ class PathBundle:
     point_start: np.ndarray  # (P,) index of each path's first point in ``points``
     heading_start: np.ndarray  # (P,) index of each path's first segment in ``heading``
     last_segment: np.ndarray  # (P,) each path's last segment index, its own numbering
+    # (sum K,) path number + 1j * arc length: numpy orders complex numbers by real part, then imaginary part,
+    # so one searchsorted over it is every path's own searchsorted over its ``s``, offset by ``point_start``.
+    path_and_s: np.ndarray
 
     @classmethod
     def of(cls, paths: tuple[Path, ...]) -> "PathBundle":
         """The bundle of ``paths`` (none: an empty bundle)."""
         points = np.array([len(p.points) for p in paths], dtype=np.intp)
+        s = np.concatenate([np.zeros(0), *(p.s for p in paths)])
         return cls(
             paths=paths,
             points=np.concatenate([np.zeros((0, 2)), *(p.points for p in paths)]),
-            s=np.concatenate([np.zeros(0), *(p.s for p in paths)]),
+            s=s,
             heading=np.concatenate([np.zeros(0), *(p.heading for p in paths)]),
             point_start=np.cumsum(points) - points,
             heading_start=np.cumsum(points - 1) - (points - 1),
             last_segment=points - 2,
+            path_and_s=_complex(np.repeat(np.arange(len(paths)), points), s),
         )
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        """Nearest-vertex index over every path's points at its own height (built on first use)."""
+        height = np.repeat(_PATH_SEPARATION_M * np.arange(len(self.paths)), np.diff([*self.point_start, len(self.s)]))
+        return cKDTree(np.column_stack([self.points, height]))
 
     def pose_at(
         self, path_index: np.ndarray, s_m: np.ndarray, d_m: np.ndarray | float = 0.0
     ) -> tuple[np.ndarray, np.ndarray]:
         """(N, 2) positions and (N,) yaws: ``pose_at(paths[path_index[i]], s_m[i], d_m[i])`` for every i."""
         s = np.asarray(s_m, dtype=np.float64)
-        seg = np.empty(len(s), dtype=np.intp)
-        for k, path in enumerate(self.paths):
-            rows = path_index == k
-            seg[rows] = np.clip(np.searchsorted(path.s, s[rows], side="right") - 1, 0, self.last_segment[k])
-        point_index = self.point_start[path_index] + seg
-        return _pose(self.points, self.s, self.heading, point_index, self.heading_start[path_index] + seg, s, d_m)
+        start, seg = self.point_start[path_index], self._segment(path_index, s)
+        return _pose(self.points, self.s, self.heading, start + seg, self.heading_start[path_index] + seg, s, d_m)
+
+    def yaw_at(self, path_index: np.ndarray, s_m: np.ndarray) -> np.ndarray:
+        """(N,) yaws: ``pose_at(...)[1]`` without the positions."""
+        return self.heading[self.heading_start[path_index] + self._segment(path_index, s_m)]
+
+    def _segment(self, path_index: np.ndarray, s_m: np.ndarray) -> np.ndarray:
+        """(N,) the segment, in its own path's numbering, that ``pose_at`` puts arc length ``s_m[i]`` on."""
+        count = np.searchsorted(self.path_and_s, _complex(path_index, s_m), side="right") - self.point_start[path_index]
+        return np.clip(count - 1, 0, self.last_segment[path_index])
 
     def project(self, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(P, M) arc lengths and lateral offsets of (M, 2) points on each path (``project`` per path)."""
         pts = np.atleast_2d(np.asarray(xy_m, dtype=np.float64))
-        count = len(pts)
-        vertex = np.concatenate([path.tree.query(pts)[1] for path in self.paths])  # (P * M,), each path's own
-        last = np.repeat(self.last_segment, count)[:, None]
-        local = np.stack([np.clip(vertex - 1, 0, last[:, 0]), np.clip(vertex, 0, last[:, 0])], axis=1)  # (P * M, 2)
-        candidates = local + np.repeat(self.point_start, count)[:, None]
-        along, across = _project(self.points, self.s, local, candidates, last, np.tile(pts, (len(self.paths), 1)))
-        return along.reshape(len(self.paths), count), across.reshape(len(self.paths), count)
+        count, paths = len(pts), len(self.paths)
+        on_path = np.repeat(np.arange(paths), count)
+        every = np.tile(pts, (paths, 1))  # (P * M, 2): all points for path 0, then for path 1, ...
+        _, vertex = self.tree.query(np.column_stack([every, _PATH_SEPARATION_M * on_path]))
+        start, last = self.point_start[on_path], self.last_segment[on_path]
+        vertex = vertex - start  # each path's own numbering
+        local = np.stack([np.clip(vertex - 1, 0, last), np.clip(vertex, 0, last)], axis=1)  # (P * M, 2)
+        along, across = _project(self.points, self.s, local, local + start[:, None], last[:, None], every)
+        return along.reshape(paths, count), across.reshape(paths, count)
+
+
+def _complex(real: np.ndarray, imag: np.ndarray) -> np.ndarray:
+    """real + 1j * imag, exactly (the product 1j * inf would put a NaN in the real part)."""
+    out = np.empty(np.shape(imag), dtype=np.complex128)
+    out.real, out.imag = real, imag
+    return out
 
 
 def offset_polyline(points: np.ndarray, offset_m: float) -> np.ndarray:

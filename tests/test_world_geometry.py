@@ -31,12 +31,18 @@ def test_a_bundle_of_paths_gives_each_path_its_own_poses_and_projections_to_the_
     bundle = PathBundle.of(paths)
     index = rng.integers(0, len(paths), 200)
     s = rng.uniform(-20.0, 80.0, 200)
+    # arc lengths exactly at vertices (searchsorted's ties), at either end and beyond to infinity
+    s[:40] = np.concatenate([p.s for p in paths])[rng.integers(0, 342, 40)]
+    s[40:44] = [np.inf, -np.inf, 0.0, 1e9]
     d = rng.normal(size=200)
     xy, yaw = bundle.pose_at(index, s, d)
+    yaw_only = bundle.yaw_at(index, s)
     for k, path in enumerate(paths):
         own_xy, own_yaw = pose_at(path, s[index == k], d[index == k])
-        assert np.array_equal(xy[index == k], own_xy) and np.array_equal(yaw[index == k], own_yaw)
+        assert np.array_equal(xy[index == k], own_xy, equal_nan=True) and np.array_equal(yaw[index == k], own_yaw)
+        assert np.array_equal(yaw_only[index == k], own_yaw)
     points = rng.uniform(-30.0, 30.0, (50, 2))
+    points[:10] = paths[1].points[rng.integers(0, 300, 10)]  # on a vertex: the nearest is at distance 0
     along, across = bundle.project(points)
     assert along.shape == across.shape == (3, 50)
     for k, path in enumerate(paths):

@@ -60,6 +60,10 @@ class MockWorld:
             x_m=float(xy[0]), y_m=float(xy[1]), yaw_rad=float(yaw), speed_mps=self.scenario.ego_speed0_mps
         )
         self.traffic: TrafficState = initial_state(self.scenario.agents)
+        specs = self.scenario.agents
+        self.agents_class = np.array([AGENT_CLASSES.index(s.label) for s in specs], dtype=np.int64)
+        self.agents_track_id = np.array([s.track_id for s in specs], dtype=np.int64)
+        self.agents_class.flags.writeable = self.agents_track_id.flags.writeable = False  # every scene shares them
         self.boxes = agent_boxes(self.scenario.agent_table, self.traffic, self.sim_time_s)
         self.camera_rng = np.random.default_rng([seed, _CAMERA_NOISE_STREAM])
         self.ego_path_xy_m: list[np.ndarray] = [position_m(self.ego)]
@@ -97,7 +101,7 @@ class MockWorld:
 
     def scene(self) -> SceneFrame:
         """What the planner may know now: the ego and the agents, world frame."""
-        boxes, specs = self.boxes, self._require_scenario().agents
+        boxes = self.boxes
         return SceneFrame(
             ego_xy_m=position_m(self.ego),
             ego_yaw_rad=self.ego.yaw_rad,
@@ -107,8 +111,8 @@ class MockWorld:
             agents_yaw_rad=boxes.yaw_rad,
             agents_extent_m=boxes.extent_m,
             agents_velocity_mps=boxes.velocity_mps,
-            agents_class=np.array([AGENT_CLASSES.index(s.label) for s in specs], dtype=np.int64),
-            agents_track_id=np.array([s.track_id for s in specs], dtype=np.int64),
+            agents_class=self.agents_class,
+            agents_track_id=self.agents_track_id,
             sim_time_s=self.sim_time_s,
         )
 

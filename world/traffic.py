@@ -98,9 +98,11 @@ class AgentTable:
     specs: tuple[AgentSpec, ...]
     paths: PathBundle  # the distinct paths
     path_index: np.ndarray  # (N,) index into paths
-    length_m: np.ndarray
-    width_m: np.ndarray
+    half_length_m: np.ndarray  # (N,) half of each agent's length
+    half_width_m: np.ndarray
     extent_m: np.ndarray  # (N, 2)
+    box_path: np.ndarray  # (P * (N + 1),) the path of each row of ``paths.project`` of the N + 1 boxes, flattened
+    others: np.ndarray  # (N, N + 1) bool: box j is not agent i itself
     drivers: DriverArrays
     brake_at_s: np.ndarray  # NaN: no hard brake
     brake_decel_mps2: np.ndarray
@@ -130,9 +132,11 @@ class AgentTable:
             specs=specs,
             paths=PathBundle.of(tuple(paths)),
             path_index=np.array(index, dtype=np.int64),
-            length_m=np.array([s.length_m for s in specs], dtype=np.float64),
-            width_m=np.array([s.width_m for s in specs], dtype=np.float64),
+            half_length_m=0.5 * np.array([s.length_m for s in specs], dtype=np.float64),
+            half_width_m=0.5 * np.array([s.width_m for s in specs], dtype=np.float64),
             extent_m=np.array([[s.length_m, s.width_m] for s in specs], dtype=np.float64).reshape(-1, 2),
+            box_path=np.repeat(np.arange(len(paths)), len(specs) + 1),
+            others=~np.eye(len(specs), len(specs) + 1, dtype=bool),
             drivers=DriverArrays.stack([s.driver for s in specs]),
             brake_at_s=columns[0][0],
             brake_decel_mps2=columns[0][1],
@@ -161,12 +165,16 @@ def agent_boxes(table: AgentTable, state: TrafficState, sim_time_s: float) -> Bo
 
 def _lane_change_offset(table: AgentTable, start_s: np.ndarray, sim_time_s: float) -> np.ndarray:
     """(N,) lateral offsets (m) along a smoothstep from 0 to ``offset_m`` over each lane change's duration."""
+    if np.isnan(start_s).all():  # no lane change has started (most steps): what the formula gives, in 2 calls
+        return np.zeros(len(start_s))
     u = np.clip((sim_time_s - start_s) / table.change_duration_s, 0.0, 1.0)
     return np.where(np.isnan(start_s), 0.0, table.change_offset_m * u * u * (3.0 - 2.0 * u))
 
 
 def _lane_change_rate(table: AgentTable, start_s: np.ndarray, sim_time_s: float) -> np.ndarray:
     """(N,) d(offset)/dt of the smoothstep lane changes, m/s."""
+    if np.isnan(start_s).all():
+        return np.zeros(len(start_s))
     u = (sim_time_s - start_s) / table.change_duration_s
     rate = 6.0 * u * (1.0 - u) * table.change_offset_m / table.change_duration_s
     return np.where(np.isnan(start_s) | (u < 0.0) | (u > 1.0), 0.0, rate)
@@ -178,22 +186,20 @@ def _leaders(table: AgentTable, state: TrafficState, everyone: Boxes) -> tuple[n
     and the ego's arc length on the agent's path."""
     n = len(table.path_index)
     along_all, across_all = table.paths.project(everyone.xy_m)  # (P, N + 1): each distinct path, every box
-    on_path = np.repeat(np.arange(len(table.paths.paths)), n + 1)
-    yaw_all = table.paths.pose_at(on_path, along_all.ravel())[1].reshape(along_all.shape)
+    yaw_all = table.paths.yaw_at(table.box_path, along_all.ravel()).reshape(along_all.shape)
     along, across, path_yaw = (a[table.path_index] for a in (along_all, across_all, yaw_all))  # (N, N + 1)
     half_along, half_across = box_half_extents(everyone.yaw_rad[None, :] - path_yaw, everyone.extent_m[None, :, :])
     distance = np.linalg.norm(everyone.xy_m[None, :, :] - everyone.xy_m[:n, None, :], axis=-1)
-    candidates = distance < LEADER_SEARCH_RADIUS_M
-    candidates[np.arange(n), np.arange(n)] = False
-    in_lane = np.abs(across - state.d_m[:, None]) < (0.5 * table.width_m[:, None] + half_across + LANE_MATCH_MARGIN_M)
-    ahead = candidates & in_lane & (along > state.s_m[:, None])
-    gaps = np.where(ahead, along - state.s_m[:, None] - 0.5 * table.length_m[:, None] - half_along, np.inf)
-    leader = np.argmin(gaps, axis=1)
-    rows = np.arange(n)
-    yaw = path_yaw[rows, leader]
-    speed_along = everyone.velocity_mps[leader, 0] * np.cos(yaw) + everyone.velocity_mps[leader, 1] * np.sin(yaw)
-    found = ahead.any(axis=1)
-    return np.where(found, gaps[rows, leader], np.inf), np.where(found, speed_along, 0.0), along[:, n]
+    s = state.s_m[:, None]
+    ahead = (distance < LEADER_SEARCH_RADIUS_M) & table.others & (along > s)
+    ahead &= np.abs(across - state.d_m[:, None]) < (table.half_width_m[:, None] + half_across + LANE_MATCH_MARGIN_M)
+    gaps = np.where(ahead, along - s - table.half_length_m[:, None] - half_along, np.inf)
+    leader = np.argmin(gaps, axis=1)  # a row with no one ahead is all inf: its gap is inf
+    gap = np.take_along_axis(gaps, leader[:, None], axis=1)[:, 0]
+    yaw = np.take_along_axis(path_yaw, leader[:, None], axis=1)[:, 0]
+    velocity = everyone.velocity_mps[leader]
+    speed_along = velocity[:, 0] * np.cos(yaw) + velocity[:, 1] * np.sin(yaw)
+    return gap, np.where(gap < np.inf, speed_along, 0.0), along[:, n]
 
 
 def step_traffic(
