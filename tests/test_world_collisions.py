@@ -86,3 +86,11 @@ def test_a_collision_is_counted_once_while_the_boxes_overlap():
     lead = world.scenario.agents[0]
     # the stopped lead stays inside the ego's box for many steps after the first contact (they pass through)
     assert reported[0].track_id == lead.track_id
+
+
+def test_agents_already_counted_are_skipped_and_the_others_still_found():
+    xy = np.array([[4.2, 0.3], [-4.2, -0.2], [30.0, 0.0]])  # ahead and behind overlap the ego, the third is far
+    args = (np.zeros(2), 0.0, CAR, xy, np.zeros(3), np.tile(CAR, (3, 1)))
+    assert detect_collisions(*args) == [(0, CollisionType.FRONT), (1, CollisionType.REAR)]
+    assert detect_collisions(*args, skip=np.array([True, False, False])) == [(1, CollisionType.REAR)]
+    assert detect_collisions(*args, skip=np.array([True, True, False])) == []

@@ -73,11 +73,15 @@ def detect_collisions(
     agents_xy_m: np.ndarray,
     agents_yaw_rad: np.ndarray,
     agents_extent_m: np.ndarray,
+    skip: np.ndarray | None = None,
 ) -> list[tuple[int, CollisionType]]:
-    """(agent index, type) for every agent whose box overlaps the ego's now."""
+    """(agent index, type) for every agent whose box overlaps the ego's now, except where ``skip`` (N,) is true
+    (a world that counts each agent once skips those it has counted: boxes pass through each other, and
+    would be tested and classified again at every step of the overlap)."""
     ego = box_corners(ego_xy_m, ego_yaw_rad, ego_extent_m)
     reach = 0.5 * (np.hypot(*ego_extent_m) + np.hypot(agents_extent_m[:, 0], agents_extent_m[:, 1]))
-    near = np.flatnonzero(np.linalg.norm(agents_xy_m - ego_xy_m, axis=1) < reach)
+    near = np.linalg.norm(agents_xy_m - ego_xy_m, axis=1) < reach
+    near = np.flatnonzero(near if skip is None else near & ~skip)
     hits = []
     for i in near:
         other = box_corners(agents_xy_m[i], agents_yaw_rad[i], agents_extent_m[i])

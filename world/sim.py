@@ -68,6 +68,7 @@ class MockWorld:
         self.camera_rng = np.random.default_rng([seed, _CAMERA_NOISE_STREAM])
         self.ego_path_xy_m: list[np.ndarray] = [position_m(self.ego)]
         self.collided: dict[int, CollisionType] = {}
+        self.counted = np.zeros(len(specs), dtype=bool)  # per agent: in ``collided`` already
         self.new_collisions: list[CollisionEvent] = []
         self._detect_collisions()
 
@@ -162,10 +163,17 @@ class MockWorld:
         boxes, specs = self.boxes, self._require_scenario().agents
         self.new_collisions = []
         hits = detect_collisions(
-            position_m(self.ego), self.ego.yaw_rad, self.ego_extent_m, boxes.xy_m, boxes.yaw_rad, boxes.extent_m
+            position_m(self.ego),
+            self.ego.yaw_rad,
+            self.ego_extent_m,
+            boxes.xy_m,
+            boxes.yaw_rad,
+            boxes.extent_m,
+            skip=self.counted,
         )
         for index, kind in hits:
             track_id = specs[index].track_id
+            self.counted[index] = True
             if track_id not in self.collided:
                 self.collided[track_id] = kind
                 self.new_collisions.append(CollisionEvent(track_id=track_id, type=kind, sim_time_s=self.sim_time_s))
