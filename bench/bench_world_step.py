@@ -21,9 +21,10 @@ import time
 from pathlib import Path
 
 
-def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[float, str]:
-    """CPU ms per world step (observation, encode, apply) over the suite's first ``episodes`` episodes, and a
-    digest of every encoded observation and every episode's metrics (not timed)."""
+def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[float, float, str]:
+    """CPU ms per world step (observation, encode, apply) and of its ``apply`` alone (traffic, ego, collisions)
+    over the suite's first ``episodes`` episodes, and a digest of every encoded observation and every episode's
+    metrics (not timed)."""
     from bridge.convert import road_map_from_message
     from model.planners.registry import make_planner
     from unity_protocol.codec import encode
@@ -31,7 +32,7 @@ def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[flo
     from world.scenarios import episode_spec
     from world.sim import MockWorld
 
-    world, planner, spent, steps = MockWorld(), make_planner(planner_name), 0.0, 0
+    world, planner, spent, applying, steps = MockWorld(), make_planner(planner_name), 0.0, 0.0, 0
     digest = hashlib.sha256()
     for episode in range(episodes):
         world.reset(*episode_spec("all", 0, episode), episode)
@@ -45,21 +46,23 @@ def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[flo
             action = plan_action(planner, observation, road_map)
             started = time.process_time()
             world.apply(action)
-            spent += time.process_time() - started
+            applied = time.process_time() - started
+            spent += applied
+            applying += applied
             steps += 1
         digest.update(world.episode_metrics.model_dump_json().encode())
-    return 1000.0 * spent / steps, digest.hexdigest()
+    return 1000.0 * spent / steps, 1000.0 * applying / steps, digest.hexdigest()
 
 
-def one_round(tree: Path | None, episodes: int, planner: str) -> tuple[float, str]:
+def one_round(tree: Path | None, episodes: int, planner: str) -> tuple[float, float, str]:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     if tree is not None:
         env["PYTHONPATH"] = str(tree)
     code = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import bench_world_step as b; "
     code += f"print(*b.measure({episodes}, {planner!r}))"
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tree or Path.cwd(), check=True, capture_output=True)
-    ms, digest = out.stdout.decode().split()[-2:]
-    return float(ms), digest
+    ms, apply_ms, digest = out.stdout.decode().split()[-3:]
+    return float(ms), float(apply_ms), digest
 
 
 def main() -> int:
@@ -70,36 +73,32 @@ def main() -> int:
     parser.add_argument("--baseline-tree", type=Path)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    now, before, digests = [], [], set()
+    rounds: dict[str, list[tuple[float, float, str]]] = {"now": [], "baseline": []}
     for _ in range(args.rounds):
         if args.baseline_tree:
-            ms, digest = one_round(args.baseline_tree, args.episodes, args.planner)
-            before.append(ms)
-            digests.add(digest)
-        ms, digest = one_round(None, args.episodes, args.planner)
-        now.append(ms)
-        digests.add(digest)
-    identical = len(digests) == 1
-    report = {
-        "benchmark": "world_step",
-        "episodes": args.episodes,
-        "planner": args.planner,
-        "ms_per_step": now,
-        "outcomes_identical": identical,
-    }
-    print(
-        f"world step: median {statistics.median(now):.3f} ms CPU over {args.rounds} rounds {[round(x, 3) for x in now]}"
-    )
-    if before:
-        report["baseline_ms_per_step"] = before
-        ratio = statistics.median(before) / statistics.median(now)
-        report["speedup_vs_baseline"] = ratio
-        print(f"baseline:   median {statistics.median(before):.3f} ms {[round(x, 3) for x in before]}; {ratio:.2f}x")
+            rounds["baseline"].append(one_round(args.baseline_tree, args.episodes, args.planner))
+        rounds["now"].append(one_round(None, args.episodes, args.planner))
+    identical = len({digest for runs in rounds.values() for _, _, digest in runs}) == 1
+    report: dict[str, object] = {"benchmark": "world_step", "episodes": args.episodes, "planner": args.planner}
+    for part, column in (("step", 0), ("apply", 1)):
+        now = [run[column] for run in rounds["now"]]
+        report[f"{part}_ms"] = now
+        print(f"{part:5s} now:      median {statistics.median(now):.3f} ms CPU {[round(x, 3) for x in now]}")
+        if args.baseline_tree:
+            before = [run[column] for run in rounds["baseline"]]
+            ratio = statistics.median(before) / statistics.median(now)
+            paired = statistics.median(b / n for b, n in zip(before, now, strict=True))
+            report |= {f"baseline_{part}_ms": before, f"{part}_speedup": ratio, f"{part}_speedup_paired": paired}
+            print(
+                f"{part:5s} baseline: median {statistics.median(before):.3f} ms {[round(x, 3) for x in before]}; "
+                f"{ratio:.2f}x (median of the rounds' own ratios {paired:.2f}x)"
+            )
+    report["outcomes_identical"] = identical
     if args.json:
         from model.evaluation.files import write_atomic
 
         write_atomic(args.json, json.dumps(report, indent=2) + "\n")
-    print(f"outcomes: {'bit-identical across rounds and trees' if identical else 'DIFFER'} ({len(digests)} digests)")
+    print(f"outcomes: {'bit-identical across rounds and trees' if identical else 'DIFFER between rounds or trees'}")
     return 0 if identical else 1
 
 

@@ -108,7 +108,7 @@ def _project(
     seg_len = s_points[after] - s_points[candidates]
     rel = pts[:, None, :] - a
     t = np.sum(rel * seg, axis=-1) / seg_len**2
-    # np.clip's bounds, without its Python wrapper (this runs every traffic step)
+    # np.clip, without its Python wrapper (this runs every traffic step)
     t = np.minimum(np.maximum(t, np.where(local == 0, -np.inf, 0.0)), np.where(local == last_segment, np.inf, 1.0))
     dist2 = np.sum((rel - t[..., None] * seg) ** 2, axis=-1)
     pick = np.argmin(dist2, axis=1) + np.arange(0, 2 * len(pts), 2)  # into the (M * 2) candidates, flattened
@@ -178,7 +178,7 @@ class PathBundle:
     def _segment(self, path_index: np.ndarray, s_m: np.ndarray) -> np.ndarray:
         """(N,) the segment, in its own path's numbering, that ``pose_at`` puts arc length ``s_m[i]`` on."""
         count = np.searchsorted(self.path_and_s, _complex(path_index, s_m), side="right") - self.point_start[path_index]
-        return np.clip(count - 1, 0, self.last_segment[path_index])
+        return np.minimum(np.maximum(count - 1, 0), self.last_segment[path_index])  # np.clip, without its wrapper
 
     def project(self, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(P, M) arc lengths and lateral offsets of (M, 2) points on each path (``project`` per path)."""
@@ -189,7 +189,9 @@ class PathBundle:
         _, vertex = self.tree.query(np.column_stack([every, _PATH_SEPARATION_M * on_path]))
         start, last = self.point_start[on_path], self.last_segment[on_path]
         vertex = vertex - start  # each path's own numbering
-        local = np.stack([np.clip(vertex - 1, 0, last), np.clip(vertex, 0, last)], axis=1)  # (P * M, 2)
+        local = np.stack(
+            [np.maximum(vertex - 1, 0), np.minimum(vertex, last)], axis=1
+        )  # (P * M, 2); vertex <= last + 1
         along, across = _project(self.points, self.s, local, local + start[:, None], last[:, None], every)
         return along.reshape(paths, count), across.reshape(paths, count)
 

@@ -249,7 +249,7 @@ def step_traffic(
     braking = (sim_time_s >= table.brake_at_s) & (np.isnan(stopped) | (sim_time_s < stopped + table.brake_hold_s))
     accel = np.where(braking, -table.brake_decel_mps2, accel)
     stopped = np.where(braking & (state.speed_mps <= _EPS) & np.isnan(stopped), sim_time_s, stopped)
-    accel = np.clip(accel, -drivers.max_decel_mps2, drivers.max_accel_mps2)
+    accel = np.minimum(np.maximum(accel, -drivers.max_decel_mps2), drivers.max_accel_mps2)  # np.clip, unwrapped
     lane_change_start = np.where(
         np.isnan(state.lane_change_start_s) & (state.s_m - ego_along >= table.change_trigger_ahead_m),
         sim_time_s,
