@@ -111,9 +111,11 @@ def _project(
     # np.clip, without its Python wrapper (this runs every traffic step)
     t = np.minimum(np.maximum(t, np.where(local == 0, -np.inf, 0.0)), np.where(local == last_segment, np.inf, 1.0))
     dist2 = np.sum((rel - t[..., None] * seg) ** 2, axis=-1)
-    pick = np.argmin(dist2, axis=1) + np.arange(0, 2 * len(pts), 2)  # into the (M * 2) candidates, flattened
-    k, t, seg_len = candidates.ravel()[pick], t.ravel()[pick], seg_len.ravel()[pick]
-    seg, rel = seg.reshape(-1, 2)[pick], rel.reshape(-1, 2)[pick]
+    # argmin over the two candidates (the first of equals; a NaN wins), without argmin and arange: numpy lets go
+    # of the interpreter lock in those even for tiny arrays, and a world thread then waits to get it back
+    second = (dist2[:, 1] < dist2[:, 0]) | (np.isnan(dist2[:, 1]) & ~np.isnan(dist2[:, 0]))
+    k, t, seg_len = (np.where(second, x[:, 1], x[:, 0]) for x in (candidates, t, seg_len))
+    seg, rel = (np.where(second[:, None], x[:, 1], x[:, 0]) for x in (seg, rel))
     cross = seg[:, 0] * rel[:, 1] - seg[:, 1] * rel[:, 0]
     return s_points[k] + t * seg_len, cross / seg_len
 
@@ -137,6 +139,7 @@ class PathBundle:
     point_start: np.ndarray  # (P,) index of each path's first point in ``points``
     heading_start: np.ndarray  # (P,) index of each path's first segment in ``heading``
     last_segment: np.ndarray  # (P,) each path's last segment index, its own numbering
+    path_number: np.ndarray  # (P,) 0 .. P - 1
     # (sum K,) path number + 1j * arc length: numpy orders complex numbers by real part, then imaginary part,
     # so one searchsorted over it is every path's own searchsorted over its ``s``, offset by ``point_start``.
     path_and_s: np.ndarray
@@ -154,13 +157,14 @@ class PathBundle:
             point_start=np.cumsum(points) - points,
             heading_start=np.cumsum(points - 1) - (points - 1),
             last_segment=points - 2,
+            path_number=np.arange(len(paths)),
             path_and_s=_complex(np.repeat(np.arange(len(paths)), points), s),
         )
 
     @cached_property
     def tree(self) -> cKDTree:
         """Nearest-vertex index over every path's points at its own height (built on first use)."""
-        height = np.repeat(_PATH_SEPARATION_M * np.arange(len(self.paths)), np.diff([*self.point_start, len(self.s)]))
+        height = np.repeat(_PATH_SEPARATION_M * self.path_number, np.diff([*self.point_start, len(self.s)]))
         return cKDTree(np.column_stack([self.points, height]))
 
     def pose_at(
@@ -184,7 +188,7 @@ class PathBundle:
         """(P, M) arc lengths and lateral offsets of (M, 2) points on each path (``project`` per path)."""
         pts = np.atleast_2d(np.asarray(xy_m, dtype=np.float64))
         count, paths = len(pts), len(self.paths)
-        on_path = np.repeat(np.arange(paths), count)
+        on_path = np.repeat(self.path_number, count)
         every = np.tile(pts, (paths, 1))  # (P * M, 2): all points for path 0, then for path 1, ...
         _, vertex = self.tree.query(np.column_stack([every, _PATH_SEPARATION_M * on_path]))
         start, last = self.point_start[on_path], self.last_segment[on_path]

@@ -103,6 +103,7 @@ class AgentTable:
     extent_m: np.ndarray  # (N, 2)
     box_path: np.ndarray  # (P * (N + 1),) the path of each row of ``paths.project`` of the N + 1 boxes, flattened
     others: np.ndarray  # (N, N + 1) bool: box j is not agent i itself
+    row_start: np.ndarray  # (N,) i * (N + 1): where row i of an (N, N + 1) array starts, flattened
     drivers: DriverArrays
     brake_at_s: np.ndarray  # NaN: no hard brake
     brake_decel_mps2: np.ndarray
@@ -137,6 +138,7 @@ class AgentTable:
             extent_m=np.array([[s.length_m, s.width_m] for s in specs], dtype=np.float64).reshape(-1, 2),
             box_path=np.repeat(np.arange(len(paths)), len(specs) + 1),
             others=~np.eye(len(specs), len(specs) + 1, dtype=bool),
+            row_start=np.arange(len(specs)) * (len(specs) + 1),
             drivers=DriverArrays.stack([s.driver for s in specs]),
             brake_at_s=columns[0][0],
             brake_decel_mps2=columns[0][1],
@@ -195,8 +197,7 @@ def _leaders(table: AgentTable, state: TrafficState, everyone: Boxes) -> tuple[n
     ahead &= np.abs(across - state.d_m[:, None]) < (table.half_width_m[:, None] + half_across + LANE_MATCH_MARGIN_M)
     gaps = np.where(ahead, along - s - table.half_length_m[:, None] - half_along, np.inf)
     leader = np.argmin(gaps, axis=1)  # a row with no one ahead is all inf: its gap is inf
-    gap = np.take_along_axis(gaps, leader[:, None], axis=1)[:, 0]
-    yaw = np.take_along_axis(path_yaw, leader[:, None], axis=1)[:, 0]
+    gap, yaw = gaps.ravel()[table.row_start + leader], path_yaw.ravel()[table.row_start + leader]
     velocity = everyone.velocity_mps[leader]
     speed_along = velocity[:, 0] * np.cos(yaw) + velocity[:, 1] * np.sin(yaw)
     return gap, np.where(gap < np.inf, speed_along, 0.0), along[:, n]
