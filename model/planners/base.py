@@ -109,9 +109,28 @@ def planner_threads() -> int | None:
 
     ``eval`` and ``demo`` set it for their server: the cores the world processes leave. None: the backend's
     default (all cores)."""
-    value = os.environ.get(PLANNER_THREADS_ENV)
+    return _positive_int_env(PLANNER_THREADS_ENV)
+
+
+PLANNER_MICRO_BATCH_ENV = "BCSSN_PLANNER_MICRO_BATCH"
+# On the CPU a raster network's time per sample grows with the batch once its activations leave the caches:
+# BCSSN on ONNX Runtime at one thread, 64 rasters run whole took 1.1x to 3.1x their time in calls of 2, 16
+# rasters 0.9x to 1.3x (three runs on the loaded 2-core machine, the last two bench/bench_micro_batch.py).
+DEFAULT_MICRO_BATCH = 2
+
+
+def planner_micro_batch() -> int:
+    """How many rasters a CPU network planner runs per forward call (a batch is planned in chunks of it),
+    from ``BCSSN_PLANNER_MICRO_BATCH``; default DEFAULT_MICRO_BATCH. ``eval`` and ``demo`` pass their
+    ``--planner-micro-batch`` this way."""
+    value = _positive_int_env(PLANNER_MICRO_BATCH_ENV)
+    return DEFAULT_MICRO_BATCH if value is None else value
+
+
+def _positive_int_env(name: str) -> int | None:
+    value = os.environ.get(name)
     if value is None:
         return None
     if not value.isdigit() or int(value) < 1:
-        raise ValueError(f"{PLANNER_THREADS_ENV} must be a positive integer, got {value!r}")
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
