@@ -25,9 +25,10 @@ from bridge.endpoints import free_port
 from model.evaluation.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
 from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
-from model.evaluation.result import Batching, EvalResult, RunSettings
+from model.evaluation.result import Batching, EvalResult, ProgressiveResult, RunSettings
 from model.evaluation.table import format_table
 from model.planners.base import PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
+from server.children import tied
 from server.settings import is_ready_line
 
 if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run has ended
@@ -184,7 +185,7 @@ def run_replay(args: argparse.Namespace) -> int:
             ]
             if args.json:
                 command += ["--json", str(args.json)]
-            return subprocess.run(cli_command(*command), env=_child_env()).returncode
+            return subprocess.run(tied(cli_command(*command)), env=_child_env()).returncode
 
 
 def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> int:
@@ -199,13 +200,6 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         return 2
     endpoint = args.listen or free_endpoint()
     started = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
-        stats_path = Path(tmp) / "server.json"
-        server_env = _child_env(**config.planner_env())
-        with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
-            outcome = _run_worlds(args, config, endpoint)
-        wall_s = time.perf_counter() - started
-        stats = _server_stats(stats_path)
     run = RunSettings(
         scenario=args.scenario,
         seed=args.seed,
@@ -216,12 +210,28 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         ego_model=args.ego_model,
         perception=args.perception,
     )
+    checkpoint = None if args.checkpoint is None else str(args.checkpoint)
+    partial = (
+        None
+        if args.json is None
+        else ProgressiveResult(
+            args.json,
+            lambda episodes: EvalResult.build(args.planner, run, episodes, label=args.label, checkpoint=checkpoint),
+        )
+    )
+    with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
+        stats_path = Path(tmp) / "server.json"
+        server_env = _child_env(**config.planner_env())
+        with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
+            outcome = _run_worlds(args, config, endpoint, partial)
+        wall_s = time.perf_counter() - started
+        stats = _server_stats(stats_path)
     result = EvalResult.build(
         stats.planner if stats else args.planner,
         run,
         outcome.episodes,
         label=args.label,
-        checkpoint=None if args.checkpoint is None else str(args.checkpoint),
+        checkpoint=checkpoint,
         rerun_episodes=outcome.rerun,
         missing_episodes=outcome.missing,
         episodes_beyond_target=outcome.beyond_target,
@@ -253,11 +263,17 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     return 0
 
 
-def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str) -> DispatchOutcome:
+def _run_worlds(
+    args: argparse.Namespace, config: RunConfig, endpoint: str, partial: ProgressiveResult | None
+) -> DispatchOutcome:
     world_env = _child_env(OMP_NUM_THREADS="1")
     processes = [
         subprocess.Popen(
-            world_command(args, endpoint, n, k), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=world_env
+            tied(world_command(args, endpoint, n, k)),
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=world_env,
         )
         for k, n in enumerate(config.slots())
     ]
@@ -270,6 +286,8 @@ def _run_worlds(args: argparse.Namespace, config: RunConfig, endpoint: str) -> D
 
     def progress(metrics: EpisodeMetrics) -> None:  # in miles: episodes beyond the target fill the bar, no more
         bar.update(1 if total is not None else min(metrics.miles, bar.total - bar.n))
+        if partial is not None:
+            partial.add(metrics)
 
     try:
         return Dispatcher(processes, config.slots(), config.target, progress).run()
@@ -321,7 +339,8 @@ def serving(command: list[str], env: dict[str, str] | None = None) -> Iterator[s
 def start_server(command: list[str], **popen: Any) -> tuple[subprocess.Popen, str]:
     """Start a ``bcssn-sim serve`` command as a child (``popen``: more Popen arguments) and return it with its
     ready line once it printed it; a server that exits or says anything else first is stopped, and raises."""
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, **popen)
+    # SIGINT on our death: the clean close that writes the recording's footer, as _stop sends.
+    server = subprocess.Popen(tied(command, "INT"), stdout=subprocess.PIPE, text=True, **popen)
     try:
         return server, _wait_ready(server)
     except BaseException:
