@@ -20,6 +20,9 @@ import sys
 import time
 from pathlib import Path
 
+# The episode's outcome, in fields every tree's EpisodeMetrics has (later trees add fields, e.g. braked_steps).
+_OUTCOME = {"scenario", "seed", "episode_id", "steps", "miles", "collisions"}
+
 
 def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[float, float, str]:
     """CPU ms per world step (observation, encode, apply) and of its ``apply`` alone (traffic, ego, collisions)
@@ -50,7 +53,7 @@ def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[flo
             spent += applied
             applying += applied
             steps += 1
-        digest.update(world.episode_metrics.model_dump_json().encode())
+        digest.update(json.dumps(world.episode_metrics.model_dump(include=_OUTCOME), sort_keys=True).encode())
     return 1000.0 * spent / steps, 1000.0 * applying / steps, digest.hexdigest()
 
 
