@@ -6,6 +6,9 @@ bit-identical), else the bench exits 1.
 
 ``--baseline-tree DIR`` (a checkout of an earlier commit): rounds alternate between DIR's code and this tree's,
 each round in a fresh process, so both see the same machine load; the ratio of the medians is printed.
+``--instructions``: also count, under valgrind's callgrind, the instructions per step of each tree (the
+episodes' whole loop, planner and resets included, less a run of no episodes): a figure the machine's load
+does not move, for machines without performance counters.
 
     python bench/bench_world_step.py --episodes 5 --rounds 5 --baseline-tree /tmp/old --json out/bench_world_step.json
 """
@@ -14,6 +17,7 @@ import argparse
 import hashlib
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -54,7 +58,7 @@ def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[flo
             applying += applied
             steps += 1
         digest.update(json.dumps(world.episode_metrics.model_dump(include=_OUTCOME), sort_keys=True).encode())
-    return 1000.0 * spent / steps, 1000.0 * applying / steps, digest.hexdigest()
+    return 1000.0 * spent / max(steps, 1), 1000.0 * applying / max(steps, 1), digest.hexdigest()
 
 
 def one_round(tree: Path | None, episodes: int, planner: str) -> tuple[float, float, str]:
@@ -68,12 +72,36 @@ def one_round(tree: Path | None, episodes: int, planner: str) -> tuple[float, fl
     return float(ms), float(apply_ms), digest
 
 
+def instructions_per_step(tree: Path | None, episodes: int, planner: str) -> float:
+    """callgrind's instruction count of ``measure(episodes)`` less that of ``measure(0)``, per step."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", **({"PYTHONPATH": str(tree)} if tree is not None else {})}
+    counts = []
+    for run in (0, episodes):
+        code = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import bench_world_step as b; "
+        code += f"b.measure({run}, {planner!r})"
+        command = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable, "-c", code]
+        out = subprocess.run(command, env=env, cwd=tree or Path.cwd(), check=True, capture_output=True, text=True)
+        collected = re.search(r"Collected : (\d+)", out.stderr)
+        if collected is None:
+            raise RuntimeError(f"no instruction count from callgrind: {out.stderr[-500:]}")
+        counts.append(int(collected.group(1)))
+    return (counts[1] - counts[0]) / _steps(episodes)
+
+
+def _steps(episodes: int) -> int:
+    from world.scenarios import episode_spec, make_scenario
+    from world.sim import DT_S
+
+    return sum(round(make_scenario(*episode_spec("all", 0, e)).duration_s / DT_S) for e in range(episodes))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--planner", default="constant-velocity", help="the in-process planner (not timed)")
     parser.add_argument("--baseline-tree", type=Path)
+    parser.add_argument("--instructions", action="store_true", help="also count instructions per step (valgrind)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     rounds: dict[str, list[tuple[float, float, str]]] = {"now": [], "baseline": []}
@@ -97,6 +125,13 @@ def main() -> int:
                 f"{ratio:.2f}x (median of the rounds' own ratios {paired:.2f}x)"
             )
     report["outcomes_identical"] = identical
+    if args.instructions:
+        trees = {"now": None} | ({"baseline": args.baseline_tree} if args.baseline_tree else {})
+        counted = {name: instructions_per_step(tree, args.episodes, args.planner) for name, tree in trees.items()}
+        report["instructions_per_step"] = counted
+        line = ", ".join(f"{name} {count:,.0f}" for name, count in counted.items())
+        ratio = f"; {counted['baseline'] / counted['now']:.2f}x" if "baseline" in counted else ""
+        print(f"instructions per step (callgrind, the whole loop): {line}{ratio}")
     if args.json:
         from model.evaluation.files import write_atomic
 
