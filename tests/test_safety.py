@@ -267,10 +267,10 @@ def test_a_plan_at_a_speed_a_little_off_the_egos_passes_and_sustained_demands_pa
 
 
 def test_a_plan_a_little_beyond_full_drive_is_retimed_along_its_path_not_braked():
-    """Found in a 100-mile eval (fast_follower seed 89): BCSSN's plans asked 1-4 m more than full drive reaches
-    in 1.2 s, the layer replaced them with the expert's braking fallback 11 times in a row, the ego slowed from
-    10.2 to 7.2 m/s, and the fast follower ran into it. A plan beyond the vehicle's reach keeps its path and
-    is driven at full drive instead, where that is collision-free."""
+    """Found in a 100-mile eval (fast_follower seed 89): from 7.2 m/s at the start, with a fast car closing from
+    behind, BCSSN's plans asked 1-4 m more than full drive reaches in 1.2 s; the layer replaced the first 11 by
+    the expert's plan, which gathers speed at IDM's 3.0 m/s^2, and the follower ran into the ego. A plan beyond
+    the vehicle's reach keeps its path and is driven at full drive instead, where that is collision-free."""
     vehicle = VehicleParams()
     layer, item = (
         SafetyLayer(ConstantVelocityPlanner()),
