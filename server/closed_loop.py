@@ -30,7 +30,7 @@ from model.evaluation.result import Batching, EvalResult, ProgressiveResult, Run
 from model.evaluation.table import format_table
 from model.planners.base import PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
 from server.children import tied
-from server.settings import is_ready_line
+from server.settings import is_ready_line, ready_line_planner
 
 if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run has ended
     from server.server import ServerStats
@@ -227,19 +227,22 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         perception=args.perception,
     )
     checkpoint = None if args.checkpoint is None else str(args.checkpoint)
-    partial = (
-        None
-        if args.json is None
-        else ProgressiveResult(
-            args.json,
-            lambda episodes: EvalResult.build(args.planner, run, episodes, label=args.label, checkpoint=checkpoint),
-        )
-    )
     with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
         stats_path = Path(tmp) / "server.json"
         server_env = _child_env(**config.planner_env())
         try:
-            with serving(server_command(args, endpoint, stats_path, reference_planner), server_env):
+            with serving(server_command(args, endpoint, stats_path, reference_planner), server_env) as ready:
+                planner = ready_line_planner(ready)  # the server's name for it (e.g. "bcssn+safety")
+                partial = (
+                    None
+                    if args.json is None
+                    else ProgressiveResult(
+                        args.json,
+                        lambda episodes: EvalResult.build(
+                            planner, run, episodes, label=args.label, checkpoint=checkpoint
+                        ),
+                    )
+                )
                 outcome = _run_worlds(args, config, endpoint, partial)
         except ServerStartError as exc:
             print(f"bcssn-sim: {exc}", file=sys.stderr)
@@ -247,7 +250,7 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         wall_s = time.perf_counter() - started
         stats = _server_stats(stats_path)
     result = EvalResult.build(
-        stats.planner if stats else args.planner,
+        stats.planner if stats else planner,
         run,
         outcome.episodes,
         label=args.label,

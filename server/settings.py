@@ -20,6 +20,14 @@ def is_ready_line(line: str) -> bool:
     return line.startswith(READY_PREFIX)
 
 
+def ready_line_planner(line: str) -> str:
+    """The planner's name in a ready line (``planner=NAME``, see ``ServerSettings.ready_line``)."""
+    for field in line.split():
+        if field.startswith("planner="):
+            return field.removeprefix("planner=")
+    raise ValueError(f"no planner= in the ready line {line!r}")
+
+
 class ServerSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="BCSSN_", extra="forbid")
 

@@ -45,8 +45,8 @@ def test_a_long_eval_keeps_what_it_finished_readable_while_it_runs_and_after_it_
     env, marker = marked_env()
     out = tmp_path / "eval.json"
     command = cli_command(
-        "eval", "--planner", "constant-velocity", "--episodes", "400", "--worlds", "2", "--world-processes", "1",
-        "--no-record", "--json", str(out),
+        "eval", "--planner", "constant-velocity", "--safety", "--episodes", "400", "--worlds", "2",
+        "--world-processes", "1", "--no-record", "--json", str(out),
     )  # fmt: skip
     run = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
     try:
@@ -58,6 +58,7 @@ def test_a_long_eval_keeps_what_it_finished_readable_while_it_runs_and_after_it_
         run.wait(timeout=60)
         partial = EvalResult.read(out)
         assert not partial.complete
+        assert partial.planner == "constant-velocity+safety"  # the server's name for it, as the final result has
         assert [e.episode_id for e in partial.episodes] == list(range(len(partial.episodes)))
         assert 0 < len(partial.episodes) < 400 and partial.miles == pytest.approx(
             sum(e.miles for e in partial.episodes)
