@@ -1,17 +1,20 @@
 """The safety layer on crafted scenes: a plan into a stopped car is replaced and the ego stops before it;
-a safe plan passes untouched; a plan past the steering limit is replaced."""
+a safe plan passes untouched; a plan past the steering limit is replaced; a fast car closing from behind
+gets the plan sped up along its path, never braked and never into the car ahead; and in closed loop, the
+fast-follower episodes where the layer was rear-ended on 100 held-out miles."""
 
 from dataclasses import replace
 
 import numpy as np
 
-from model.planners.base import PlanningInput
+from model.evaluation.episodes import EpisodeMetrics
+from model.planners.base import Planner, PlanningInput
 from model.planners.constant_velocity import ConstantVelocityPlanner
 from model.planners.expert import ExpertPlanner
 from model.planners.prediction import lane_following_idm
 from model.planners.safety import SafetyConfig, SafetyLayer, VehicleLimits, _overlap, check_plan
 from model.scene import RoadMap, SceneFrame, ego_to_world
-from unity_protocol.messages import VehicleParams
+from unity_protocol.messages import Action, Observation, VehicleParams
 
 EGO_EXTENT = np.array([4.5, 1.9])
 
@@ -255,6 +258,11 @@ def straight_plan(speed0_mps: float, accel_mps2: float) -> np.ndarray:
     return np.stack([x, np.zeros(12), np.zeros(12)], 1)
 
 
+def fixed_planner(plan: np.ndarray) -> Planner:
+    """A planner that always returns ``plan``."""
+    return type("Fixed", (), {"name": "fixed", "needs_raster": False, "plan": lambda self, b: plan[None]})()
+
+
 def test_a_plan_at_a_speed_a_little_off_the_egos_passes_and_sustained_demands_past_the_limits_do_not():
     # A raster network cannot see the ego's speed: a plan at 10 m/s for an ego at 8.5 m/s is what it gives,
     # and a controller absorbs it. 8 m/s^2 of drive or 15 m/s^2 of braking for 1.2 s no car has.
@@ -278,7 +286,7 @@ def test_a_plan_a_little_beyond_full_drive_is_retimed_along_its_path_not_braked(
     )
     beyond = straight_plan(12.0, 0.0)  # 3 m/s faster than the ego at once: beyond what full drive reaches
     assert check_plan(beyond, item, SafetyConfig()).reason.startswith("infeasible: acceleration")
-    layer.inner = type("Fixed", (), {"name": "fixed", "needs_raster": False, "plan": lambda self, b: beyond[None]})()
+    layer.inner = fixed_planner(beyond)
     (plan,) = layer.plan([item])
     decision = layer.last_decisions[0]
     assert decision.intervened and decision.reason.endswith("retimed to the vehicle's reach"), decision
@@ -287,3 +295,80 @@ def test_a_plan_a_little_beyond_full_drive_is_retimed_along_its_path_not_braked(
     t = 0.1 * np.arange(1, 13)
     full_drive_x = 9.0 * t + 0.5 * VehicleLimits.of(vehicle).max_accel_mps2 * t**2
     np.testing.assert_allclose(plan[:, 0], np.minimum(beyond[:, 0], full_drive_x), rtol=1e-9)  # no braking
+
+
+def test_a_fast_car_closing_from_behind_gets_the_plan_sped_up_along_its_path_never_braked():
+    # The ego at 7 m/s; 30 m behind, a car at 16 m/s in its lane: 2.8 s to collision if the ego keeps its speed.
+    vehicle = VehicleParams()
+    item = PlanningInput(scene(0.0, 7.0, [-30.0], agent_speed_mps=16.0), straight_road(), vehicle=vehicle)
+    steady = straight_plan(7.0, 0.0)
+    assert not check_plan(steady, item, SafetyConfig()).intervened  # nothing ahead: the plan alone passes
+    layer = SafetyLayer(fixed_planner(steady))
+    (plan,) = layer.plan([item])
+    decision = layer.last_decisions[0]
+    assert decision.intervened and "from behind" in decision.reason, decision
+    assert decision.ttc_s is not None and 2.5 < decision.ttc_s < 3.0
+    assert not check_plan(plan, item, SafetyConfig()).intervened
+    np.testing.assert_allclose(plan[:, 1:], 0.0, atol=1e-9)  # the plan's own path
+    assert (plan[:, 0] >= steady[:, 0] - 1e-9).all()  # never behind the plan it replaces
+    t = 0.1 * np.arange(1, 13)
+    full_drive_x = 7.0 * t + 0.5 * VehicleLimits.of(vehicle).max_accel_mps2 * t**2
+    np.testing.assert_allclose(plan[:, 0], full_drive_x, atol=0.01)  # full drive (the limit is 13.9 m/s)
+
+
+def test_the_escape_from_behind_is_never_taken_into_the_car_ahead():
+    # As above, with a car 14 m ahead at the ego's 7 m/s: the steady plan keeps its gap, full drive would not.
+    ahead_and_behind = replace(scene(0.0, 7.0, [14.0, -30.0]), agents_velocity_mps=np.array([[7.0, 0.0], [16.0, 0.0]]))
+    item = PlanningInput(ahead_and_behind, straight_road(), vehicle=VehicleParams())
+    steady = straight_plan(7.0, 0.0)
+    layer = SafetyLayer(fixed_planner(steady))
+    np.testing.assert_array_equal(layer.plan([item])[0], steady)
+    assert layer.last_decisions[0].action == "passed", layer.last_decisions[0]
+
+
+def test_a_plan_already_faster_than_the_escape_passes_untouched():
+    item = PlanningInput(scene(0.0, 7.0, [-30.0], agent_speed_mps=16.0), straight_road(), vehicle=VehicleParams())
+    brisk = straight_plan(7.0, 3.9)
+    layer = SafetyLayer(fixed_planner(brisk))
+    np.testing.assert_array_equal(layer.plan([item])[0], brisk)
+    assert layer.last_decisions[0].action == "passed", layer.last_decisions[0]
+
+
+def drive_dynamic_episode(planner: Planner, episode_id: int) -> EpisodeMetrics:
+    """Episode ``episode_id`` of the suite (seed 0) in this process as ``eval`` drives it: the dynamic ego on
+    the controls of the server's pipeline."""
+    from bridge.convert import road_map_from_message
+    from dynamics import ControllerMemory
+    from server.pipeline import PlanningPipeline, StepRequest
+    from unity_protocol.messages import WorldHello
+    from world.ego import DynamicEgo
+    from world.loop import LOCAL_WORLD_ID, run_episode
+    from world.scenarios import episode_spec
+    from world.sim import MockWorld
+
+    vehicle = WorldHello(world_id=LOCAL_WORLD_ID).vehicle
+    world = MockWorld(ego_model=DynamicEgo(vehicle))
+    world.reset(*episode_spec("all", 0, episode_id), episode_id)
+    road_map = road_map_from_message(world.map_message(LOCAL_WORLD_ID))
+    pipeline, memory = PlanningPipeline(planner), [ControllerMemory()]
+
+    def act(observation: Observation) -> Action:
+        (result,) = pipeline.plan_batch([StepRequest(observation, road_map, vehicle, memory[0])])
+        memory[0] = result.controller_memory
+        return result.action
+
+    return run_episode(world, LOCAL_WORLD_ID, act)
+
+
+def test_bcssn_with_the_layer_escapes_the_fast_followers_of_the_100_mile_eval():
+    """The five rear collisions of BCSSN + safety on 100 held-out miles (fast_follower, episodes 174, 204, 209,
+    584, 809 of the suite): the layer's feasible plans gathered speed more slowly than bare BCSSN's over-fast
+    ones (bare BCSSN hits 584 and 809 too). With the escape from behind, none ends in a collision."""
+    from model.planners.registry import make_planner
+    from world.scenarios import episode_spec
+
+    planner = make_planner("bcssn", safety=True)
+    for episode_id in (174, 204, 209, 584, 809):
+        assert episode_spec("all", 0, episode_id)[0] == "fast_follower"
+        metrics = drive_dynamic_episode(planner, episode_id)
+        assert sum(metrics.collisions.values()) == 0, (episode_id, metrics.collisions)

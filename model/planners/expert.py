@@ -182,6 +182,20 @@ def speed_profile(speed_mps: float, accel_mps2: float, speed_cap_mps: float) -> 
     return np.cumsum(0.5 * (previous + speeds) * TRAJECTORY_DT_S), speeds
 
 
+def escape_advance_m(
+    scene: SceneFrame, route: RouteFrame, accel_mps2: float, within_s: float, config: ExpertConfig
+) -> tuple[np.ndarray, float] | None:
+    """Where a faster car closes in from behind in the ego's lane, nearer than ``within_s`` in time: the arc
+    length (m, (12,)) the ego advances at t = 0.1 .. 1.2 s speeding up to the lane's limit at ``accel_mps2``,
+    and that time to collision (s). None where no car does."""
+    (ego_s,), _ = project(route.path, scene.ego_xy_m[None])
+    agents = to_route_frame(route.path, scene)
+    ttc = fast_follower_ttc_s(agents, ego_s, scene.ego_speed_mps, scene.ego_extent_m, config)
+    if ttc >= within_s:
+        return None
+    return speed_profile(scene.ego_speed_mps, accel_mps2, route.speed_limit_at(ego_s))[0], ttc
+
+
 def plan_one(scene: SceneFrame, route: RouteFrame, config: ExpertConfig) -> np.ndarray:
     """(12, 3) ego-frame trajectory for one scene."""
     (ego_s,), (ego_d,) = project(route.path, scene.ego_xy_m[None])
@@ -215,8 +229,9 @@ class ExpertPlanner:
 
     def plan(self, batch: list[PlanningInput]) -> np.ndarray:
         """(B, 12, 3) ego frame x_m, y_m, yaw_rad at t = 0.1 .. 1.2 s."""
-        plans = [plan_one(item.scene, self._route(item), self.config) for item in batch]
+        plans = [plan_one(item.scene, self.route(item), self.config) for item in batch]
         return np.array(plans).reshape(len(batch), TRAJECTORY_STEPS, 3)
 
-    def _route(self, item: PlanningInput) -> RouteFrame:
+    def route(self, item: PlanningInput) -> RouteFrame:
+        """The route frame of ``item``'s map (see ``route_frame``); raises ValueError for a map without lanes."""
         return self._routes.get(item.road_map, lambda: route_frame(item.road_map, item.scene.ego_xy_m))

@@ -17,8 +17,14 @@ noisy at 0.1 s.
 A plan whose only fault is its timing along its path (beyond full drive, or short of full braking, from
 the ego's speed) is first retimed to the vehicle's reach along that path (``within_reach``) and kept if that
 passes every check. Otherwise the fallback is the expert's longitudinal logic on the route (stay in lane,
-IDM brake to the safe speed); where that plan collides too, a straight stop at the tyres' limit. Decisions are kept per
-batch in ``last_decisions`` (for the action's metadata, the recording and eval's interventions).
+IDM brake to the safe speed); where that plan collides too, a straight stop at the tyres' limit.
+
+Behind the ego, the layer may only speed it up: where a faster car closes in from behind in the ego's lane
+(the expert's test, ``expert.escape_advance_m``), the plan that is to be driven (the planner's or its
+replacement) is moved along its own path to at least the arc length of full drive up to the lane's limit,
+and kept so only if that passes every check above. It never brakes for a car behind, and never trades
+the front for the rear. Decisions are kept per batch in ``last_decisions`` (for the action's metadata, the
+recording and eval's interventions).
 """
 
 from collections.abc import Iterator
@@ -29,7 +35,7 @@ import numpy as np
 
 from dynamics.forces import GRAVITY_MPS2, rolling_resistance_n
 from model.planners.base import TRAJECTORY_DT_S, TRAJECTORY_STEPS, Planner, PlanningInput
-from model.planners.expert import ExpertPlanner
+from model.planners.expert import ExpertPlanner, escape_advance_m
 from model.planners.prediction import Prediction, along_route, constant_velocity, lane_following_idm
 from model.scene import SceneFrame, ego_to_world
 from unity_protocol.messages import Environment, VehicleParams
@@ -71,6 +77,8 @@ class SafetyConfig:
     max_jerk_mps3: float = 30.0  # physical, not comfort (on the smoothed accelerations)
     smoothing_s: float = 0.3  # window of the plan's speeds behind its accelerations and jerk
     reach_tolerance_m: float = 1.0  # how far beyond full drive / full braking a waypoint may lie
+    escape_ttc_s: float = 3.0  # a faster car behind nearer than this in time -> speed up (``_escape``)
+    escape_tolerance_m: float = 0.2  # a plan this close to the escape's arc length is left as it is
     tolerance: float = 1.15  # a limit is exceeded when the plan asks more than tolerance x limit
     min_speed_for_curvature_mps: float = 1.0  # below it, heading changes are manoeuvring, not curvature
 
@@ -107,6 +115,7 @@ class SafetyLayer:
             decision = check_plan(plans[i], item, self.config)
             if decision.intervened:
                 plans[i], decision = self._replacement(plans[i], item, decision)
+            plans[i], decision = self._escape(plans[i], item, decision)
             decisions.append(decision)
         self.last_decisions = decisions
         return plans
@@ -123,6 +132,35 @@ class SafetyLayer:
             if not check_plan(retimed, item, self.config).intervened:
                 return retimed, replace(decision, reason=f"{decision.reason}; retimed to the vehicle's reach")
         return self._fallback(item), decision
+
+    def _escape(
+        self, plan: np.ndarray, item: PlanningInput, decision: SafetyDecision
+    ) -> tuple[np.ndarray, SafetyDecision]:
+        """``plan``, or, where a faster car closes in from behind, the same path driven at least as far as full
+        drive up to the limit gets the ego at each time, if that passes every check (found in a 100-mile eval:
+        the layer's feasible plans gathered speed more slowly than bare BCSSN's over-fast ones, and fast
+        followers ran into the ego in 5 of 911 episodes)."""
+        try:
+            route = self.fallback.route(item)
+        except ValueError:  # no lanes: nobody's lane to be followed in
+            return plan, decision
+        limits = VehicleLimits.of(vehicle_of(item))
+        threat = escape_advance_m(
+            item.scene, route, limits.max_accel_mps2, self.config.escape_ttc_s, self.fallback.config
+        )
+        if threat is None:
+            return plan, decision
+        escape_m, ttc_s = threat
+        arc_m = _path_arc_m(plan)[1:]
+        if (escape_m - arc_m).max() <= self.config.escape_tolerance_m:
+            return plan, decision
+        faster = along_path(plan, np.maximum(arc_m, escape_m))
+        if check_plan(faster, item, self.config).intervened:
+            return plan, decision
+        why = f"a faster car closes in from behind (ttc {ttc_s:.1f} s): sped up along the plan's path"
+        if decision.intervened:
+            return faster, replace(decision, reason=f"{decision.reason}; {why}")
+        return faster, SafetyDecision("replaced", why, ttc_s)
 
     def _fallback(self, item: PlanningInput) -> np.ndarray:
         try:
@@ -199,8 +237,13 @@ def within_reach(plan: np.ndarray, speed_mps: float, limits: VehicleLimits) -> n
     """``plan``'s path (ego frame, (12, 3)) with each waypoint moved along it to within what full braking and
     full drive from ``speed_mps`` reach at its time, never backwards; past the path's end it goes on straight."""
     nearest, farthest = _reach_m(speed_mps, limits)
+    return along_path(plan, np.maximum.accumulate(np.clip(_path_arc_m(plan)[1:], nearest, farthest)))
+
+
+def along_path(plan: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The waypoints at arc lengths ``target`` (m, (12,), non-decreasing) along ``plan``'s path (ego frame,
+    (12, 3), from the ego at 0); past the path's end it goes on straight at the last heading."""
     arc = _path_arc_m(plan)
-    target = np.maximum.accumulate(np.clip(arc[1:], nearest, farthest))
     points = np.vstack([[0.0, 0.0], plan[:, :2]])
     yaw = np.unwrap(np.concatenate([[0.0], plan[:, 2]]))
     beyond = np.maximum(target - arc[-1], 0.0)
