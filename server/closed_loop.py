@@ -7,7 +7,7 @@ episode ids to whichever world is free (``model.evaluation.dispatch``), stop the
 """
 
 import argparse
-import math
+import functools
 import os
 import select
 import signal
@@ -15,10 +15,10 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ParamSpec
 
 from tqdm import tqdm
 
@@ -36,7 +36,7 @@ if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run h
     from server.server import ServerStats
 
 SERVER_READY_TIMEOUT_S = 120.0
-MAX_WORLDS = 256
+P = ParamSpec("P")
 
 
 def default_worlds(cpus: int | None = None) -> int:
@@ -134,18 +134,7 @@ class RunConfig:
     """The validated shape of a run: worlds, processes, planner threads and the episode target."""
 
     def __init__(self, args: argparse.Namespace) -> None:
-        if args.worlds is not None and args.worlds < 1:
-            raise ValueError(f"--worlds must be >= 1, got {args.worlds}")
-        if args.worlds is not None and args.worlds > MAX_WORLDS:
-            raise ValueError(f"--worlds {args.worlds} is more than the {MAX_WORLDS} one eval starts")
-        if args.world_processes is not None and args.world_processes < 1:
-            raise ValueError(f"--world-processes must be >= 1, got {args.world_processes}")
-        if args.miles is not None and not args.miles > 0:
-            raise ValueError(f"--miles must be > 0, got {args.miles}")
-        if args.miles is not None and not math.isfinite(args.miles):
-            raise ValueError(f"--miles must be a finite number of miles, got {args.miles}")
-        if args.planner_threads is not None and args.planner_threads < 1:
-            raise ValueError(f"--planner-threads must be >= 1, got {args.planner_threads}")
+        """Each flag's own range is its argparse type's (bcssn_sim.cli.arguments); here what needs several."""
         from world.scenarios import episode_spec  # the suite (and numpy) once a run starts, not for --help
 
         episode_spec(args.scenario, args.seed, 0)  # an unknown scenario fails here, not in every world
@@ -158,8 +147,6 @@ class RunConfig:
         if one_world and self.worlds != 1:
             raise ValueError("--record-zarr writes one zarr from one world: use --worlds 1")
         self.planner_threads = args.planner_threads or default_planner_threads(self.world_processes)
-        if args.planner_micro_batch is not None and args.planner_micro_batch < 1:
-            raise ValueError(f"--planner-micro-batch must be >= 1, got {args.planner_micro_batch}")
         self.planner_micro_batch = args.planner_micro_batch
 
     def planner_env(self) -> dict[str, str]:
@@ -175,16 +162,23 @@ class RunConfig:
         return [base + (k < extra) for k in range(self.world_processes)]
 
 
+def _server_start_failure_exits_2(run: Callable[P, int]) -> Callable[P, int]:
+    """A server that does not start is the server's own error above and one line, exit code 2."""
+
+    @functools.wraps(run)
+    def wrapped(*args: P.args, **kwargs: P.kwargs) -> int:
+        try:
+            return run(*args, **kwargs)
+        except ServerStartError as exc:
+            print(f"bcssn-sim: {exc}", file=sys.stderr)
+            return 2
+
+    return wrapped
+
+
+@_server_start_failure_exits_2
 def run_replay(args: argparse.Namespace) -> int:
     """``eval --replay``: a server and one replay world (``world --replay``) as two processes over Zenoh."""
-    try:
-        return _run_replay(args)
-    except ServerStartError as exc:
-        print(f"bcssn-sim: {exc}", file=sys.stderr)
-        return 2
-
-
-def _run_replay(args: argparse.Namespace) -> int:
     endpoint = args.listen or free_endpoint()
     with tempfile.TemporaryDirectory(prefix="bcssn-replay-") as tmp:
         with serving(server_command(args, endpoint, Path(tmp) / "server.json", None)):
@@ -204,6 +198,7 @@ def _run_replay(args: argparse.Namespace) -> int:
             return subprocess.run(tied(cli_command(*command)), env=_child_env()).returncode
 
 
+@_server_start_failure_exits_2
 def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> int:
     """Run the episodes; print the table; write ``args.json``. Non-zero when episodes are missing."""
     from model.planners.registry import PlannerLoadError, find_planner
@@ -230,23 +225,17 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
         stats_path = Path(tmp) / "server.json"
         server_env = _child_env(**config.planner_env())
-        try:
-            with serving(server_command(args, endpoint, stats_path, reference_planner), server_env) as ready:
-                planner = ready_line_planner(ready)  # the server's name for it (e.g. "bcssn+safety")
-                partial = (
-                    None
-                    if args.json is None
-                    else ProgressiveResult(
-                        args.json,
-                        lambda episodes: EvalResult.build(
-                            planner, run, episodes, label=args.label, checkpoint=checkpoint
-                        ),
-                    )
+        with serving(server_command(args, endpoint, stats_path, reference_planner), server_env) as ready:
+            planner = ready_line_planner(ready)  # the server's name for it (e.g. "bcssn+safety")
+            partial = (
+                None
+                if args.json is None
+                else ProgressiveResult(
+                    args.json,
+                    lambda episodes: EvalResult.build(planner, run, episodes, label=args.label, checkpoint=checkpoint),
                 )
-                outcome = _run_worlds(args, config, endpoint, partial)
-        except ServerStartError as exc:
-            print(f"bcssn-sim: {exc}", file=sys.stderr)
-            return 2
+            )
+            outcome = _run_worlds(args, config, endpoint, partial)
         wall_s = time.perf_counter() - started
         stats = _server_stats(stats_path)
     result = EvalResult.build(

@@ -101,14 +101,6 @@ def test_the_episodes_of_a_world_process_that_dies_are_rerun_elsewhere_or_report
 @pytest.mark.parametrize(
     ("flags", "message"),
     [
-        (["--miles", "0"], "--miles must be > 0"),
-        (["--miles", "-3"], "--miles must be > 0"),
-        (["--worlds", "0"], "--worlds must be >= 1"),
-        (["--world-processes", "0"], "--world-processes must be >= 1"),
-        (["--planner-micro-batch", "0"], "--planner-micro-batch must be >= 1"),
-        (["--miles", "inf"], "--miles must be a finite number of miles"),
-        (["--miles", "1e400"], "--miles must be a finite number of miles"),
-        (["--planner-threads", "0"], "--planner-threads must be >= 1"),
         (["--scenario", "nope"], "unknown scenario 'nope'; known: plain"),
         (["--worlds", "2", "--record-zarr", "x.zarr"], "use --worlds 1"),
     ],

@@ -7,6 +7,7 @@ of that network instead of the router. ``--listen ENDPOINT`` is where a session 
 """
 
 import argparse
+import math
 from pathlib import Path
 
 from bridge.endpoints import check_endpoint
@@ -49,6 +50,28 @@ def _int_at_least(text: str, low: int, what: str) -> int:
     if value < low:
         raise argparse.ArgumentTypeError(f"{value} is not {what}")
     return value
+
+
+def world_count(text: str) -> int:
+    """argparse type of ``--worlds``: 1 .. MAX_WORLDS (each world is a Zenoh client of one eval's server)."""
+    value = positive_int(text)
+    if value > MAX_WORLDS:
+        raise argparse.ArgumentTypeError(f"{value} is more than the {MAX_WORLDS} worlds one run starts")
+    return value
+
+
+def positive_miles(text: str) -> float:
+    """argparse type of ``--miles``: a finite number above 0 (inf or 1e400 would never end a run)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of miles") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text} is not a finite number of miles above 0")
+    return value
+
+
+MAX_WORLDS = 256
 
 
 def add_connect_argument(parser: argparse.ArgumentParser, what: str) -> None:

@@ -13,6 +13,9 @@ from bcssn_sim.cli.arguments import (
     add_recording_arguments,
     add_zenoh_config_argument,
     non_negative_int,
+    positive_int,
+    positive_miles,
+    world_count,
     zenoh_endpoint,
 )
 from model.planners.base import DEFAULT_MICRO_BATCH
@@ -31,13 +34,13 @@ def add_closed_loop_arguments(parser: argparse.ArgumentParser, default_episodes:
     how_many = parser.add_mutually_exclusive_group()
     how_many.add_argument(
         "--episodes",
-        type=int,
+        type=positive_int,
         default=default_episodes,
         help=f"run episodes 0 .. N-1 of the suite (default {default_episodes}; see --miles)",
     )
     how_many.add_argument(
         "--miles",
-        type=float,
+        type=positive_miles,
         default=None,
         metavar="M",
         help="instead of --episodes: run episodes in id order until the finished ones 0 .. K-1 "
@@ -45,28 +48,28 @@ def add_closed_loop_arguments(parser: argparse.ArgumentParser, default_episodes:
     )
     parser.add_argument(
         "--worlds",
-        type=int,
+        type=world_count,
         default=None,
         metavar="N",
         help="concurrent worlds, each with its own world id (default 2 per core, at most 64; 1 with --record-zarr)",
     )
     parser.add_argument(
         "--world-processes",
-        type=int,
+        type=positive_int,
         default=None,
         metavar="P",
         help="spread the worlds over P `bcssn-sim world` processes (default one per two cores; at most one per world)",
     )
     parser.add_argument(
         "--planner-threads",
-        type=int,
+        type=positive_int,
         default=None,
         metavar="T",
         help="the server's torch / ONNX Runtime threads (default: the cores the world processes leave)",
     )
     parser.add_argument(
         "--planner-micro-batch",
-        type=int,
+        type=positive_int,
         default=None,
         metavar="K",
         help="a CPU network planner runs each batch of worlds in forward calls of at most K rasters (default "

@@ -14,6 +14,7 @@ from bcssn_sim.cli.arguments import (
     add_zenoh_config_argument,
     non_negative_int,
     positive_int,
+    world_count,
 )
 from bridge.endpoints import DEFAULT_ENDPOINT
 
@@ -77,7 +78,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--worlds",
-        type=int,
+        type=world_count,
         default=1,
         metavar="T",
         help="worlds in this process (threads sharing one Zenoh session, each with world id WORLD_ID-k)",
@@ -114,9 +115,6 @@ def run(args: argparse.Namespace) -> int:
 
     if args.scenario != "all" and args.scenario not in SCENARIOS:
         print(f"unknown scenario {args.scenario!r}; known: all, {', '.join(SCENARIOS)}", file=sys.stderr)
-        return 2
-    if args.worlds < 1 or args.episodes < 1:
-        print(f"--worlds and --episodes must be >= 1 (got {args.worlds}, {args.episodes})", file=sys.stderr)
         return 2
     if args.record is not None and args.worlds != 1:
         print("--record writes one zarr from one world: use --worlds 1", file=sys.stderr)
