@@ -181,6 +181,7 @@ def measure_row(planner: str, worlds: int, args: argparse.Namespace) -> dict:
         row = closed_loop(endpoint, worlds, processes, args.seconds, args.warmup_seconds, f"bench-{planner}-{worlds}")
     row["planner_threads"] = threads
     row["planner_micro_batch"] = _micro_batch()
+    row["planner_device"] = os.environ.get("BCSSN_PLANNER_DEVICE", "cpu")  # the server's, by inheritance
     if args.ceiling_seconds > 0:
         row["ceiling_steps_per_s"] = forward_ceiling(planner, worlds, args.ceiling_seconds, threads)
         row["of_ceiling"] = row["steps_per_s"] / row["ceiling_steps_per_s"]

@@ -28,7 +28,7 @@ from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
 from model.evaluation.result import Batching, EvalResult, ProgressiveResult, RunSettings
 from model.evaluation.table import format_table
-from model.planners.base import PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
+from model.planners.base import PLANNER_DEVICE_ENV, PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
 from server.children import tied
 from server.settings import is_ready_line, ready_line_planner
 
@@ -148,12 +148,15 @@ class RunConfig:
             raise ValueError("--record-zarr writes one zarr from one world: use --worlds 1")
         self.planner_threads = args.planner_threads or default_planner_threads(self.world_processes)
         self.planner_micro_batch = args.planner_micro_batch
+        self.planner_device = args.planner_device
 
     def planner_env(self) -> dict[str, str]:
-        """The server's environment for its planner: threads, and the micro-batch where one was asked for."""
+        """The server's environment for its planner: threads, and the micro-batch and device where asked for."""
         env = {"OMP_NUM_THREADS": str(self.planner_threads), PLANNER_THREADS_ENV: str(self.planner_threads)}
         if self.planner_micro_batch is not None:
             env[PLANNER_MICRO_BATCH_ENV] = str(self.planner_micro_batch)
+        if self.planner_device is not None:
+            env[PLANNER_DEVICE_ENV] = self.planner_device
         return env
 
     def slots(self) -> list[int]:

@@ -116,6 +116,7 @@ def test_python_dash_m_runs_the_same_cli():
         (["eval", "--world-processes", "0"], "--world-processes: 0 is not a positive integer"),
         (["eval", "--planner-threads", "0"], "--planner-threads: 0 is not a positive integer"),
         (["eval", "--planner-micro-batch", "0"], "--planner-micro-batch: 0 is not a positive integer"),
+        (["eval", "--planner-device", "tpu"], "--planner-device: 'tpu' is not a planner device"),
         (["serve", "--zenoh-config", "/nonexistent.json5"], "--zenoh-config: no such file: /nonexistent.json5"),
     ],
 )

@@ -110,6 +110,13 @@ def test_bad_run_shapes_are_refused_before_anything_starts(flags, message, capsy
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.timeout(300)
+def test_a_planner_device_the_server_lacks_stops_the_run_with_the_servers_reason(capfd):
+    assert main(["eval", "--planner", "bcssn", "--planner-device", "cuda:99", "--episodes", "1", "--no-record"]) == 2
+    err = capfd.readouterr().err
+    assert "planner device 'cuda:99'" in err and "the server exited with code 2 before it was ready" in err
+
+
 @pytest.mark.timeout(120)
 def test_one_world_process_with_two_worlds_runs_every_episode_once(tmp_path):
     endpoint, out = free_endpoint(), tmp_path / "world.json"

@@ -8,7 +8,7 @@ import torch
 
 from model.networks import create_network
 from model.networks.checkpoint import load_checkpoint, save_checkpoint
-from model.planners.base import Planner, PlanningInput
+from model.planners.base import PLANNER_DEVICE_ENV, Planner, PlanningInput
 from model.planners.learned import NetworkPlanner, default_checkpoint_path, onnx_cache_path
 from model.scene import EMPTY_MAP, SceneFrame
 
@@ -64,6 +64,19 @@ def test_onnxruntime_is_the_cpu_default_and_its_export_is_cached(checkpoint: Pat
     assert cached.stat().st_mtime_ns == stamp  # read, not exported again
     np.testing.assert_allclose(again.plan(batch), NetworkPlanner(checkpoint, backend="torch").plan(batch), atol=1e-4)
     assert NetworkPlanner(checkpoint, backend="torch").backend == "torch"
+
+
+def test_the_planner_device_comes_from_the_environment_and_one_torch_lacks_is_refused_with_the_reason(
+    checkpoint: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv(PLANNER_DEVICE_ENV, "cpu")
+    assert NetworkPlanner(checkpoint).backend == "onnxruntime"
+    monkeypatch.setenv(PLANNER_DEVICE_ENV, "cuda:99")  # no machine has a hundredth GPU
+    with pytest.raises(ValueError, match=r"planner device 'cuda:99': torch .* sees \d+ CUDA device"):
+        NetworkPlanner(checkpoint)
+    monkeypatch.setenv(PLANNER_DEVICE_ENV, "gpu")
+    with pytest.raises(ValueError, match="BCSSN_PLANNER_DEVICE: 'gpu' is not a planner device"):
+        NetworkPlanner(checkpoint)
 
 
 def test_rejects_missing_or_misshapen_rasters(checkpoint: Path) -> None:

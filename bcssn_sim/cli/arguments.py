@@ -74,6 +74,16 @@ def positive_miles(text: str) -> float:
 MAX_WORLDS = 256
 
 
+def planner_device_name(text: str) -> str:
+    """argparse type of ``--planner-device`` (whether this machine has it is the server's to say, at load)."""
+    from model.planners.base import check_device_name
+
+    try:
+        return check_device_name(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_connect_argument(parser: argparse.ArgumentParser, what: str) -> None:
     """``--connect ENDPOINT`` (repeatable; None when not given); ``what`` says what it reaches in this command."""
     parser.add_argument(

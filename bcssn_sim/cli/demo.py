@@ -13,6 +13,7 @@ from bcssn_sim.cli.arguments import (
     add_recording_arguments,
     add_zenoh_config_argument,
     non_negative_int,
+    planner_device_name,
     positive_int,
     positive_miles,
     world_count,
@@ -74,6 +75,14 @@ def add_closed_loop_arguments(parser: argparse.ArgumentParser, default_episodes:
         metavar="K",
         help="a CPU network planner runs each batch of worlds in forward calls of at most K rasters (default "
         f"{DEFAULT_MICRO_BATCH}: whole batches of 16 to 64 cost more per raster; bench/bench_micro_batch.py)",
+    )
+    parser.add_argument(
+        "--planner-device",
+        type=planner_device_name,
+        default=None,
+        metavar="DEV",
+        help="where the server runs a network planner: cpu (default, ONNX Runtime), cuda, cuda:N or mps "
+        "(torch, whole batches; refused at the server's start where torch has no such device)",
     )
     parser.add_argument("--label", default=None, help="row name of this result in `bcssn-sim report`")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="episode i uses seed SEED+i")

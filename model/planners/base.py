@@ -26,6 +26,7 @@ of that batch are answered ``planner_timeout``, a wrong shape, NaN or an excepti
 """
 
 import os
+import re
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -110,6 +111,28 @@ def planner_threads() -> int | None:
     ``eval`` and ``demo`` set it for their server: the cores the world processes leave. None: the backend's
     default (all cores)."""
     return _positive_int_env(PLANNER_THREADS_ENV)
+
+
+PLANNER_DEVICE_ENV = "BCSSN_PLANNER_DEVICE"
+_DEVICE_PATTERN = re.compile(r"cpu|cuda(:\d{1,2})?|mps")
+
+
+def check_device_name(name: str) -> str:
+    """``name`` if it is a device a network planner can be asked to run on: cpu, cuda, cuda:N or mps."""
+    if not _DEVICE_PATTERN.fullmatch(name):
+        raise ValueError(f"{name[:40]!r} is not a planner device: cpu, cuda, cuda:N or mps")
+    return name
+
+
+def planner_device() -> str:
+    """The device of a network planner, from ``BCSSN_PLANNER_DEVICE`` (default cpu, where it runs on ONNX
+    Runtime; any other device runs torch, whole batches). ``eval`` and ``demo`` pass ``--planner-device`` this
+    way; ``serve`` reads the variable."""
+    value = os.environ.get(PLANNER_DEVICE_ENV, "cpu")
+    try:
+        return check_device_name(value)
+    except ValueError as exc:
+        raise ValueError(f"{PLANNER_DEVICE_ENV}: {exc}") from None
 
 
 PLANNER_MICRO_BATCH_ENV = "BCSSN_PLANNER_MICRO_BATCH"

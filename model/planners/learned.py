@@ -9,7 +9,14 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from model.planners.base import TRAJECTORY_STEPS, PlanningInput, planner_micro_batch, planner_threads
+from model.planners.base import (
+    TRAJECTORY_STEPS,
+    PlanningInput,
+    check_device_name,
+    planner_device,
+    planner_micro_batch,
+    planner_threads,
+)
 from unity_protocol.messages import RASTER_SHAPE
 
 if TYPE_CHECKING:  # torch is imported when a planner is built, so importing this module stays cheap
@@ -34,18 +41,20 @@ class NetworkPlanner:
     inference form (BN folded, RepVGG fused) once, at load. ``backend``: "onnxruntime" (the default on the
     CPU: it exports the network at load, a few seconds, and runs BCSSN 2.0x faster than torch channels-last
     at batch 1 to 4 and 1.35x at batch 16 on one thread, bench/bench_eval.py; a batch runs in chunks of
-    ``planner_micro_batch()``), or "torch" on ``device`` (a torch device string; the default for any other
-    device; whole batches).
+    ``planner_micro_batch()``), or "torch" on ``device`` (cpu, cuda, cuda:N or mps; default
+    ``planner_device()``, i.e. ``BCSSN_PLANNER_DEVICE`` or cpu; torch is the default backend off the CPU, whole
+    batches). A device this torch cannot run on is refused at load, with the reason.
     """
 
     needs_raster = True
 
     def __init__(
-        self, checkpoint: Path | str | None = None, device: str = "cpu", backend: Backend | None = None
+        self, checkpoint: Path | str | None = None, device: str | None = None, backend: Backend | None = None
     ) -> None:
         from model.networks import load_checkpoint, prepare_for_inference
         from model.networks.checkpoint import config_path
 
+        device = available_device(device or planner_device())
         backend = backend or ("onnxruntime" if device == "cpu" else "torch")
         path = Path(checkpoint) if checkpoint is not None else default_checkpoint_path()
         if not path.is_file() or not config_path(path).is_file():
@@ -73,6 +82,24 @@ class NetworkPlanner:
         if not batch:
             return np.zeros((0, TRAJECTORY_STEPS, 3))
         return np.asarray(self._plan(batch), dtype=np.float64)
+
+
+def available_device(device: str) -> str:
+    """``device`` (see ``planner_device``) if this torch can run on it; else a ValueError that says why."""
+    import torch
+
+    name = check_device_name(device)
+    if name.startswith("cuda"):
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        index = int(name.partition(":")[2] or 0)
+        if index >= count:
+            raise ValueError(
+                f"planner device {name!r}: torch {torch.__version__} sees {count} CUDA device(s) "
+                "(a CPU build of torch, no driver, or CUDA_VISIBLE_DEVICES)"
+            )
+    if name == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"planner device 'mps': torch {torch.__version__} sees no Apple GPU")
+    return name
 
 
 def _set_torch_threads() -> None:
