@@ -26,7 +26,7 @@ from bridge.endpoints import free_port
 from model.evaluation.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
 from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
-from model.evaluation.result import Batching, EvalResult, ProgressiveResult, RunSettings
+from model.evaluation.result import Batching, EvalResult, ProgressiveResult, ResumeError, RunSettings
 from model.evaluation.table import format_table
 from model.planners.base import PLANNER_DEVICE_ENV, PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
 from server.children import tied
@@ -209,65 +209,83 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     try:
         find_planner(args.planner)  # an unknown name fails here, not as a server that never starts
         config = RunConfig(args)
-    except (PlannerLoadError, ValueError) as exc:
+        run = RunSettings(
+            scenario=args.scenario,
+            seed=args.seed,
+            episodes_requested=config.target.episodes,
+            miles_target=config.target.miles,
+            worlds=config.worlds,
+            world_processes=config.world_processes,
+            ego_model=args.ego_model,
+            perception=args.perception,
+        )
+        earlier = _earlier_part(args)
+        finished = [] if earlier is None else earlier.finished_prefix()
+        if earlier is not None:
+            earlier.check_same_episodes(run)
+            _check_keeps_every_episode(finished, config.target)
+    except (PlannerLoadError, ValueError) as exc:  # ResumeError is one
         print(f"bcssn-sim: {exc}", file=sys.stderr)
         return 2
+    json_path = args.json or args.resume
+    label = args.label or (earlier.label if earlier else None)
     endpoint = args.listen or free_endpoint()
     started = time.perf_counter()
-    run = RunSettings(
-        scenario=args.scenario,
-        seed=args.seed,
-        episodes_requested=config.target.episodes,
-        miles_target=config.target.miles,
-        worlds=config.worlds,
-        world_processes=config.world_processes,
-        ego_model=args.ego_model,
-        perception=args.perception,
-    )
     checkpoint = None if args.checkpoint is None else str(args.checkpoint)
+    resumed_at = [] if earlier is None else [*earlier.resumed_at, len(finished)]
     with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
         stats_path = Path(tmp) / "server.json"
         server_env = _child_env(**config.planner_env())
         with serving(server_command(args, endpoint, stats_path, reference_planner), server_env) as ready:
             planner = ready_line_planner(ready)  # the server's name for it (e.g. "bcssn+safety")
+            if earlier is not None:
+                try:
+                    earlier.check_same_planner(planner, checkpoint)
+                except ResumeError as exc:
+                    print(f"bcssn-sim: {exc}", file=sys.stderr)
+                    return 2
             partial = (
                 None
-                if args.json is None
+                if json_path is None
                 else ProgressiveResult(
-                    args.json,
-                    lambda episodes: EvalResult.build(planner, run, episodes, label=args.label, checkpoint=checkpoint),
+                    json_path,
+                    lambda episodes: EvalResult.build(
+                        planner, run, episodes, label=label, checkpoint=checkpoint, resumed_at=resumed_at
+                    ),
+                    finished=finished,
                 )
             )
-            outcome = _run_worlds(args, config, endpoint, partial)
+            outcome = _run_worlds(args, config, endpoint, partial, finished)
         wall_s = time.perf_counter() - started
         stats = _server_stats(stats_path)
+    batching, displacement = _server_figures(stats, reference_planner)
+    rerun = outcome.rerun
+    if earlier is not None:  # the server's figures of each part, as one (a stopped part's were never written)
+        batching = earlier.batching.and_then(batching) if earlier.batching else batching
+        displacement = earlier.displacement.and_then(displacement) if earlier.displacement else displacement
+        wall_s += earlier.wall_s or 0.0
+        rerun = sorted({*rerun, *earlier.rerun_episodes})
     result = EvalResult.build(
         stats.planner if stats else planner,
         run,
         outcome.episodes,
-        label=args.label,
+        label=label,
         checkpoint=checkpoint,
-        rerun_episodes=outcome.rerun,
+        rerun_episodes=rerun,
         missing_episodes=outcome.missing,
         episodes_beyond_target=outcome.beyond_target,
         wall_s=wall_s,
-        batching=None if stats is None else Batching(batches=stats.batches, mean_batch_size=stats.mean_batch_size),
-        displacement=None
-        if stats is None or reference_planner is None
-        else DisplacementSummary(
-            reference_planner=reference_planner,
-            ade_m=stats.ade_m,
-            fde_m=stats.fde_m,
-            steps_compared=stats.steps_compared,
-        ),
+        batching=batching,
+        displacement=displacement,
+        resumed_at=resumed_at,
     )
     print(format_table(result))
     print(extras_line(result))
     for error in outcome.errors:
         print(f"bcssn-sim: {error}", file=sys.stderr)
-    if args.json:
-        result.write(args.json)
-        print(f"metrics written to {args.json}")
+    if json_path:
+        result.write(json_path)
+        print(f"metrics written to {json_path}")
     if not outcome.target_met:
         print(
             f"bcssn-sim: the run is incomplete: episodes {outcome.missing} are missing"
@@ -278,8 +296,57 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     return 0
 
 
+def _earlier_part(args: argparse.Namespace) -> EvalResult | None:
+    """The result ``--resume`` names (None without it); a file that is not one is a ValueError in one line."""
+    if args.resume is None:
+        return None
+    if args.json is not None and args.json != args.resume:
+        raise ValueError("--resume writes the result it goes on from: leave out --json, or give it the same path")
+    try:
+        return EvalResult.read(args.resume)
+    except (OSError, ValueError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"--resume {args.resume}: not an eval result ({first})") from None
+
+
+def _check_keeps_every_episode(finished: list[EpisodeMetrics], target: EpisodeTarget) -> None:
+    """A resumed run whose target ends before the episodes it goes on from would rewrite the result without
+    some of them: refused (no finished episode is dropped from a result file)."""
+    if not finished:
+        return
+    if target.episodes is not None and target.episodes < len(finished):
+        raise ValueError(
+            f"--resume: the result already holds episodes 0 .. {len(finished) - 1}, more than --episodes "
+            f"{target.episodes}; ask for at least {len(finished)}"
+        )
+    before_last = sum(m.miles for m in finished[:-1])
+    if target.miles is not None and before_last >= target.miles:
+        raise ValueError(
+            f"--resume: the result's first {len(finished) - 1} episodes already cover {before_last:.2f} miles, "
+            f"more than --miles {target.miles:g}; ask for more than {before_last:.2f}"
+        )
+
+
+def _server_figures(
+    stats: "ServerStats | None", reference_planner: str | None
+) -> tuple[Batching | None, DisplacementSummary | None]:
+    """The server's batching and, against ``reference_planner``, the plans' displacement errors."""
+    if stats is None:
+        return None, None
+    batching = Batching(batches=stats.batches, mean_batch_size=stats.mean_batch_size)
+    if reference_planner is None:
+        return batching, None
+    return batching, DisplacementSummary(
+        reference_planner=reference_planner, ade_m=stats.ade_m, fde_m=stats.fde_m, steps_compared=stats.steps_compared
+    )
+
+
 def _run_worlds(
-    args: argparse.Namespace, config: RunConfig, endpoint: str, partial: ProgressiveResult | None
+    args: argparse.Namespace,
+    config: RunConfig,
+    endpoint: str,
+    partial: ProgressiveResult | None,
+    finished: list[EpisodeMetrics],
 ) -> DispatchOutcome:
     world_env = _child_env(OMP_NUM_THREADS="1")
     processes = [
@@ -295,6 +362,7 @@ def _run_worlds(
     total = config.target.episodes
     bar = tqdm(
         total=total if total is not None else config.target.miles,
+        initial=len(finished) if total is not None else min(sum(m.miles for m in finished), config.target.miles or 0),
         unit="episode" if total else "mi",
         bar_format=None if total else "{l_bar}{bar}| {n:.2f}/{total:.2f} mi [{elapsed}]",
     )
@@ -305,7 +373,7 @@ def _run_worlds(
             partial.add(metrics)
 
     try:
-        return Dispatcher(processes, config.slots(), config.target, progress).run()
+        return Dispatcher(processes, config.slots(), config.target, progress, finished).run()
     finally:
         bar.close()
         for process in processes:

@@ -12,6 +12,7 @@ from bcssn_sim.cli.arguments import (
     add_planner_arguments,
     add_recording_arguments,
     add_zenoh_config_argument,
+    existing_file,
     non_negative_int,
     planner_device_name,
     positive_int,
@@ -89,6 +90,15 @@ def add_closed_loop_arguments(parser: argparse.ArgumentParser, default_episodes:
     parser.add_argument("--scenario", default="all", help="one scenario of the suite, or all (cycled)")
     add_mock_world_arguments(parser, ego_model_default="dynamic")
     parser.add_argument("--json", type=Path, help="write the metrics here")
+    parser.add_argument(
+        "--resume",
+        type=existing_file,
+        default=None,
+        metavar="RESULT.json",
+        help="go on from an earlier --json result of the same planner, checkpoint, scenario, seed, ego model and "
+        "perception (a stopped run's, or a finished one, to a larger --episodes / --miles): its finished "
+        "episodes 0 .. K-1 are kept, the rest are run, and the result is rewritten there",
+    )
     parser.add_argument(
         "--record-zarr",
         type=Path,

@@ -17,7 +17,7 @@ too. Nothing is dropped silently.
 import queue
 import subprocess
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Annotated, Literal
 
@@ -92,16 +92,20 @@ class Dispatcher:
         slots: list[int],
         target: EpisodeTarget,
         on_episode: Callable[[EpisodeMetrics], None] = lambda _: None,
+        finished: Sequence[EpisodeMetrics] = (),
     ) -> None:
+        """``finished``: episodes 0 .. K-1 of an earlier part of this run (eval --resume); ids from K on are run."""
+        if [m.episode_id for m in finished] != list(range(len(finished))):
+            raise ValueError("finished episodes must be the ids 0 .. K-1 in order")
         self.workers = [_Worker(p, n) for p, n in zip(processes, slots, strict=True)]
         self.target = target
         self.on_episode = on_episode
         self._events: queue.Queue[tuple[int, EpisodeDone | EpisodeFailed | None]] = queue.Queue()
-        self._done: dict[int, EpisodeMetrics] = {}
+        self._done: dict[int, EpisodeMetrics] = {m.episode_id: m for m in finished}
         self._retry: list[int] = []
         self._tries: dict[int, int] = {}
         self._missing: set[int] = set()
-        self._next = 0
+        self._next = len(finished)
         self._errors: list[str] = []
 
     def run(self) -> DispatchOutcome:

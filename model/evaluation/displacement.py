@@ -26,3 +26,19 @@ class DisplacementSummary(BaseModel):
         return cls(
             reference_planner=reference_planner, ade_m=float(ade), fde_m=float(fde), steps_compared=len(errors_m)
         )
+
+    def and_then(self, later: "DisplacementSummary | None") -> "DisplacementSummary":
+        """The mean errors of this run's part and a ``later`` part of it, weighted by their steps."""
+        if later is None or later.steps_compared == 0:
+            return self
+        if self.steps_compared == 0 or self.ade_m is None or self.fde_m is None:
+            return later
+        if later.ade_m is None or later.fde_m is None:
+            return self
+        n, m = self.steps_compared, later.steps_compared
+        return DisplacementSummary(
+            reference_planner=self.reference_planner,
+            ade_m=(n * self.ade_m + m * later.ade_m) / (n + m),
+            fde_m=(n * self.fde_m + m * later.fde_m) / (n + m),
+            steps_compared=n + m,
+        )

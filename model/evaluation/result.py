@@ -57,6 +57,14 @@ class Batching(BaseModel):
     batches: int = Field(ge=0)
     mean_batch_size: float = Field(ge=0)
 
+    def and_then(self, later: "Batching | None") -> "Batching":
+        """The batching of this run's part and a ``later`` part of it, as one."""
+        if later is None or later.batches == 0:
+            return self
+        batches = self.batches + later.batches
+        worlds = self.batches * self.mean_batch_size + later.batches * later.mean_batch_size
+        return Batching(batches=batches, mean_batch_size=worlds / batches)
+
 
 class RunSettings(BaseModel):
     """How the run was made. Episode i has scenario ``suite[i % len(suite)]`` (or ``scenario``) and seed
@@ -70,6 +78,14 @@ class RunSettings(BaseModel):
     world_processes: int = Field(1, ge=1)
     ego_model: str = "kinematic"
     perception: str = "privileged"
+
+    def episodes_differ_from(self, other: "RunSettings") -> list[str]:
+        """The settings that give episode i another scenario, seed or world here than in ``other``."""
+        return [f for f in ("scenario", "seed", "ego_model", "perception") if getattr(self, f) != getattr(other, f)]
+
+
+class ResumeError(ValueError):
+    """A result that a run cannot go on from: another planner, checkpoint or episode settings."""
 
 
 class EvalResult(BaseModel):
@@ -102,6 +118,12 @@ class EvalResult(BaseModel):
     batching: Batching | None = None
     displacement: DisplacementSummary | None = None
     wall_s: float | None = None
+    resumed_at: list[int] = Field(
+        default_factory=list,
+        description="episode ids at which the run was resumed from its own earlier result (eval --resume); "
+        "the latency summary covers only the steps run since the last of them, and batching and displacement "
+        "only the parts that ended on their own (a stopped part wrote no server figures: see steps_compared)",
+    )
 
     @classmethod
     def build(cls, planner: str, run: RunSettings, episodes: list[EpisodeMetrics], **fields) -> "EvalResult":
@@ -130,6 +152,32 @@ class EvalResult(BaseModel):
     def steps_per_s(self) -> float | None:
         return self.steps / self.wall_s if self.wall_s else None
 
+    def finished_prefix(self) -> list[EpisodeMetrics]:
+        """Episodes 0 .. K-1 up to the first one this result lacks (a missing or unfinished one): what a resumed
+        run keeps; it runs the rest. Their step latencies were not kept."""
+        by_id = {e.episode_id: e for e in self.episodes}
+        prefix: list[EpisodeMetrics] = []
+        while len(prefix) in by_id:
+            prefix.append(EpisodeMetrics(**by_id[len(prefix)].model_dump()))
+        return prefix
+
+    def check_same_episodes(self, run: RunSettings) -> None:
+        """Raise ResumeError unless ``run`` gives episode i the scenario, seed and world it had here."""
+        differ = run.episodes_differ_from(self.run)
+        if differ:
+            raise ResumeError(
+                "cannot resume: "
+                + ", ".join(f"{f} {getattr(run, f)!r} (the result has {getattr(self.run, f)!r})" for f in differ)
+            )
+
+    def check_same_planner(self, planner: str, checkpoint: str | None) -> None:
+        """Raise ResumeError unless ``planner`` (its server's name) with ``checkpoint`` made this result."""
+        if planner != self.planner or checkpoint != self.checkpoint:
+            raise ResumeError(
+                f"cannot resume: planner {planner!r} with checkpoint {checkpoint!r}; the result is of "
+                f"{self.planner!r} with {self.checkpoint!r}"
+            )
+
     def write(self, path: Path) -> None:
         write_atomic(path, self.model_dump_json(indent=2) + "\n")
 
@@ -143,10 +191,14 @@ class ProgressiveResult:
     ``every_s`` seconds while a run goes on: hours of evaluation stopped before their end are not lost."""
 
     def __init__(
-        self, path: Path, build: Callable[[list[EpisodeMetrics]], "EvalResult"], every_s: float = 10.0
+        self,
+        path: Path,
+        build: Callable[[list[EpisodeMetrics]], "EvalResult"],
+        every_s: float = 10.0,
+        finished: Sequence[EpisodeMetrics] = (),
     ) -> None:
         self.path, self.build, self.every_s = path, build, every_s
-        self._done: dict[int, EpisodeMetrics] = {}
+        self._done: dict[int, EpisodeMetrics] = {m.episode_id: m for m in finished}
         self._written_at = time.monotonic()
 
     def add(self, metrics: EpisodeMetrics) -> None:

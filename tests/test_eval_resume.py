@@ -1,0 +1,96 @@
+"""eval --resume: a stopped (or finished) evaluation goes on from its own result file; the episodes it
+held are kept, the rest are run, and the result is what one uninterrupted run gives; a result of another
+run, or a target that would drop episodes, is refused in one line."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from bcssn_sim.cli import main
+from model.evaluation.dispatch import Dispatcher, EpisodeTarget
+from model.evaluation.result import EvalResult
+
+RUN = ["eval", "--planner", "expert", "--scenario", "lead_brake", "--no-record", "--ego-model", "kinematic"]
+
+
+def _eval(*flags: str) -> int:
+    return main([*RUN, *flags])
+
+
+@pytest.mark.timeout(300)
+def test_a_resumed_run_keeps_the_episodes_it_held_and_runs_only_the_rest(tmp_path: Path) -> None:
+    whole, part = tmp_path / "whole.json", tmp_path / "part.json"
+    assert _eval("--episodes", "4", "--worlds", "2", "--json", str(whole)) == 0
+    assert _eval("--episodes", "2", "--worlds", "1", "--json", str(part)) == 0
+    # Stopped after two episodes (as the partial file of a stopped run says), with a mark on episode 1: a resumed
+    # run that ran it again would lose the mark.
+    stopped = json.loads(part.read_text())
+    stopped["complete"] = False
+    stopped["episodes"][1]["steps"] += 1000
+    part.write_text(json.dumps(stopped))
+
+    assert _eval("--episodes", "4", "--worlds", "2", "--resume", str(part)) == 0
+    resumed, uninterrupted = EvalResult.read(part), EvalResult.read(whole)
+    assert resumed.complete and resumed.resumed_at == [2]
+    assert [e.episode_id for e in resumed.episodes] == [0, 1, 2, 3]
+    assert resumed.episodes[1].steps == uninterrupted.episodes[1].steps + 1000  # kept, not run again
+    assert resumed.episodes[2:] == uninterrupted.episodes[2:]  # episode i is a function of i alone
+    assert resumed.episodes[0] == uninterrupted.episodes[0]
+    assert resumed.steps == uninterrupted.steps + 1000 and resumed.miles == pytest.approx(uninterrupted.miles)
+    assert resumed.displacement is not None and resumed.displacement.steps_compared < resumed.steps
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--seed", "3", "--episodes", "3"], "cannot resume: seed 3 (the result has 0)"),
+        (["--ego-model", "dynamic", "--episodes", "3"], "ego_model 'dynamic' (the result has 'kinematic')"),
+        (["--episodes", "1"], "already holds episodes 0 .. 1, more than --episodes 1; ask for at least 2"),
+        (["--miles", "0.01"], "already cover"),
+    ],
+)
+@pytest.mark.timeout(300)
+def test_a_result_of_another_run_or_a_target_that_drops_episodes_is_refused(
+    tmp_path: Path, flags: list[str], message: str, capfd: pytest.CaptureFixture[str]
+) -> None:
+    result = tmp_path / "result.json"
+    assert _eval("--episodes", "2", "--worlds", "1", "--json", str(result)) == 0
+    before = result.read_text()
+    capfd.readouterr()
+    assert _eval(*flags, "--resume", str(result)) == 2
+    assert message in capfd.readouterr().err
+    assert result.read_text() == before  # nothing was rewritten
+
+
+@pytest.mark.timeout(300)
+def test_resuming_with_another_planner_is_refused_by_the_servers_name(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    result = tmp_path / "result.json"
+    assert _eval("--episodes", "1", "--worlds", "1", "--json", str(result)) == 0
+    capfd.readouterr()
+    flags = ["--planner", "expert", "--safety", "--episodes", "2", "--resume", str(result)]
+    assert main([*RUN, *flags]) == 2
+    assert "cannot resume: planner 'expert+safety'" in capfd.readouterr().err
+
+
+def test_a_file_that_is_not_an_eval_result_is_refused_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    other = tmp_path / "other.json"
+    other.write_text('{"hello": 1}')
+    assert _eval("--episodes", "2", "--resume", str(other)) == 2
+    err = capsys.readouterr().err
+    assert f"--resume {other}: not an eval result" in err and len(err.strip().splitlines()) == 1
+    assert _eval("--episodes", "2", "--resume", str(other), "--json", str(tmp_path / "elsewhere.json")) == 2
+    assert "leave out --json, or give it the same path" in capsys.readouterr().err
+
+
+def test_the_dispatcher_refuses_finished_episodes_that_are_not_a_prefix() -> None:
+    from model.evaluation.episodes import EpisodeMetrics
+
+    gap = [EpisodeMetrics(scenario="plain", seed=0, episode_id=0, steps=1, miles=0.0)]
+    gap.append(gap[0].model_copy(update={"episode_id": 2}))
+    with pytest.raises(ValueError, match="ids 0 .. K-1"):
+        Dispatcher([], [], EpisodeTarget(episodes=3), finished=gap)
