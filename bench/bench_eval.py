@@ -15,6 +15,9 @@ same number of threads as the server and the same planner, so the same chunking 
 
     python bench/bench_eval.py --seconds 10 --worlds 1,4,16,64 --json out/bench_eval.json
 
+``--planner-threads 1,2``: every row is measured with each server thread count in turn (the ratios are to the
+first), so that thread counts share the machine's load.
+
 ``--baseline-tree DIR`` (a checkout of an earlier commit, e.g. ``git archive OLD | tar -x -C DIR``): every row
 is measured twice, alternately, by this script, once on DIR's code (DIR first on the path of the bench, its
 server and its world processes) and once on this tree's, each in a process of its own, so that before and after
@@ -159,8 +162,9 @@ def forward_ceiling(planner_name: str, batch: int, seconds: float, threads: int)
     return calls * batch / (time.perf_counter() - started)
 
 
-def measure_row(planner: str, worlds: int, args: argparse.Namespace) -> dict:
-    """One planner and world count on this tree's code: a server, its worlds, and the forward ceiling."""
+def measure_row(planner: str, worlds: int, args: argparse.Namespace, threads: int | None = None) -> dict:
+    """One planner and world count on this tree's code: a server, its worlds, and the forward ceiling; the
+    server's planner threads ``threads`` (None: what eval sets, the cores the world processes leave)."""
     from server.closed_loop import (
         _child_env,
         cli_command,
@@ -171,7 +175,7 @@ def measure_row(planner: str, worlds: int, args: argparse.Namespace) -> dict:
     )
 
     processes = args.world_processes or default_world_processes(worlds)
-    threads = default_planner_threads(processes)
+    threads = threads or default_planner_threads(processes)
     env = _child_env(OMP_NUM_THREADS=str(threads), BCSSN_PLANNER_THREADS=str(threads))
     endpoint = free_endpoint()
     with serving(
@@ -233,6 +237,12 @@ def main() -> int:
     parser.add_argument("--world-processes", type=int, default=None, help="default: what eval picks for N worlds")
     parser.add_argument("--baseline-tree", type=Path, help="also measure each row on this checkout, alternately")
     parser.add_argument("--rounds", type=int, default=1, help="measure every row this many times (with the baseline)")
+    parser.add_argument(
+        "--planner-threads",
+        default=None,
+        help="comma list: measure every row with each of these server planner thread counts (ratios to the first); "
+        "default: what eval sets",
+    )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     if not 0.0 <= args.warmup_seconds < args.seconds:
@@ -240,6 +250,11 @@ def main() -> int:
     if args.rounds < 1:
         parser.error(f"--rounds must be at least 1, got {args.rounds}")
     counts = [int(n) for n in args.worlds.split(",")]
+    thread_counts: list[int | None] = (
+        [None] if args.planner_threads is None else [int(t) for t in args.planner_threads.split(",")]
+    )
+    if args.baseline_tree and thread_counts != [None]:
+        parser.error("--planner-threads and --baseline-tree measure different things: give one")
     report: dict = {
         "benchmark": "eval",
         "cpus": os.cpu_count(),
@@ -256,12 +271,17 @@ def main() -> int:
             for worlds in counts:
                 if args.baseline_tree:
                     before.append({**measure_in_tree(args.baseline_tree, planner, worlds, args), "round": round_})
-                rows.append({**measure_row(planner, worlds, args), "round": round_})
+                for threads in thread_counts:  # alternately, so each count meets the same load
+                    rows.append({**measure_row(planner, worlds, args, threads), "round": round_})
                 if before:
                     print(_versus(planner, rows[-1], before[-1]), flush=True)
         for row in rows:
-            first = next(r for r in rows if r["round"] == row["round"])
+            first = next(
+                r for r in rows if r["round"] == row["round"] and r["planner_threads"] == row["planner_threads"]
+            )
             row["steps_per_s_vs_1_world"] = row["steps_per_s"] / first["steps_per_s"]
+            fewest = next(r for r in rows if r["round"] == row["round"] and r["worlds"] == row["worlds"])
+            row["steps_per_s_vs_first_threads"] = row["steps_per_s"] / fewest["steps_per_s"]
             print(_row_line(planner, row), flush=True)
         if before:
             for worlds in counts:
@@ -304,8 +324,10 @@ def _row_line(planner: str, row: dict) -> str:
         else ""
     )
     return (
-        f"{planner:>18} {row['worlds']:>3} worlds / {row['world_processes']} proc, round {row['round']}: "
-        f"{row['steps_per_s']:8.1f} steps/s in {row['steps']} steps ({row['steps_per_s_vs_1_world']:.2f}x 1 world), "
+        f"{planner:>18} {row['worlds']:>3} worlds / {row['world_processes']} proc / {row['planner_threads']} planner "
+        f"thread(s), round {row['round']}: {row['steps_per_s']:8.1f} steps/s in {row['steps']} steps "
+        f"({row['steps_per_s_vs_1_world']:.2f}x 1 world, {row['steps_per_s_vs_first_threads']:.2f}x the first "
+        "thread count), "
         f"steady {row['steady_steps_per_s']:8.1f} steps/s in {row['steady_steps']} steps over the last "
         f"{row['steady_seconds']:g} s, {row['miles_per_hour']:7.1f} mi/h, "
         f"fewest steps of a world {row['fewest_steps_of_a_world']}{ceiling}"
