@@ -15,6 +15,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -259,12 +260,13 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         wall_s = time.perf_counter() - started
         stats = _server_stats(stats_path)
     batching, displacement = _server_figures(stats, reference_planner)
-    rerun = outcome.rerun
+    rerun, checks = outcome.rerun, Counter(stats.safety_checks if stats else {})
     if earlier is not None:  # the server's figures of each part, as one (a stopped part's were never written)
         batching = earlier.batching.and_then(batching) if earlier.batching else batching
         displacement = earlier.displacement.and_then(displacement) if earlier.displacement else displacement
         wall_s += earlier.wall_s or 0.0
         rerun = sorted({*rerun, *earlier.rerun_episodes})
+        checks.update(earlier.interventions_by_check)
     result = EvalResult.build(
         stats.planner if stats else planner,
         run,
@@ -277,6 +279,7 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         wall_s=wall_s,
         batching=batching,
         displacement=displacement,
+        interventions_by_check=dict(checks),
         resumed_at=resumed_at,
     )
     print(format_table(result))
@@ -398,6 +401,9 @@ def extras_line(result: EvalResult) -> str:
     d = result.displacement
     if d is not None and d.ade_m is not None:
         line += f"; ADE {d.ade_m:.2f} m, FDE {d.fde_m:.2f} m against {d.reference_planner}"
+    if result.interventions_by_check:
+        checks = ", ".join(f"{n} {check}" for check, n in sorted(result.interventions_by_check.items()))
+        line += f"; safety layer replacements by check: {checks}"
     return line
 
 

@@ -21,7 +21,7 @@ from dynamics import ControllerMemory, TrajectoryController, VehicleState
 from dynamics import forces as vehicle_forces
 from model.evaluation.displacement import displacement_errors
 from model.planners.base import Planner, PlanningInput, planning_input
-from model.planners.safety import SafetyLayer
+from model.planners.safety import SafetyDecision, SafetyLayer
 from model.scene import RoadMap, SceneFrame
 from server.perception import CameraTracker
 from unity_protocol.errors import ErrorCode, ProtocolError, bounded
@@ -45,6 +45,7 @@ class StepResult:
     forces_n: dict[str, float]
     controller_memory: ControllerMemory
     displacement_m: tuple[float, float] | None = None  # (ADE, FDE) against the reference planner's plan
+    safety_checks: tuple[str, ...] = ()  # what made the safety layer replace the plan (SafetyDecision.checks)
 
 
 class PlanningPipeline:
@@ -67,10 +68,10 @@ class PlanningPipeline:
         ]
         trajectories = self.guard.plan(inputs)
         latency_ms = (time.perf_counter() - started) * 1e3
-        verdicts = safety_verdicts(self.planner, len(inputs))
+        decisions = safety_decisions(self.planner, len(inputs))
         results = [
-            self._result(r, i.scene, i.raster, t, latency_ms, v)
-            for r, i, t, v in zip(requests, inputs, trajectories, verdicts, strict=True)
+            self._result(r, i.scene, i.raster, t, latency_ms, d)
+            for r, i, t, d in zip(requests, inputs, trajectories, decisions, strict=True)
         ]
         if self.reference is None:
             return results
@@ -90,7 +91,7 @@ class PlanningPipeline:
         raster: np.ndarray | None,
         trajectory: np.ndarray,
         latency_ms: float,
-        safety: SafetyVerdict | None,
+        decision: SafetyDecision | None,
     ) -> StepResult:
         obs = request.observation
         ego = obs.ego
@@ -109,7 +110,9 @@ class PlanningPipeline:
             trajectory_world=waypoints(trajectory_to_world(trajectory, scene.ego_xy_m, scene.ego_yaw_rad)),
             controls=control.controls,
             planner_latency_ms=latency_ms,
-            safety=safety,
+            safety=None
+            if decision is None
+            else SafetyVerdict(action=decision.action, reason=bounded(decision.reason, 256), ttc_s=decision.ttc_s),
         )
         forces_n = {
             "drive": forces.drive_n,
@@ -119,17 +122,20 @@ class PlanningPipeline:
             "grade": forces.grade_n,
         }
         return StepResult(
-            action=action, scene=scene, raster=raster, forces_n=forces_n, controller_memory=control.memory
+            action=action,
+            scene=scene,
+            raster=raster,
+            forces_n=forces_n,
+            controller_memory=control.memory,
+            safety_checks=() if decision is None else decision.checks,
         )
 
 
-def safety_verdicts(planner: Planner, count: int) -> list[SafetyVerdict | None]:
+def safety_decisions(planner: Planner, count: int) -> list[SafetyDecision | None]:
     """What a safety layer decided for each plan of the batch just planned (None without a layer)."""
     if not isinstance(planner, SafetyLayer) or len(planner.last_decisions) != count:
         return [None] * count
-    return [
-        SafetyVerdict(action=d.action, reason=bounded(d.reason, 256), ttc_s=d.ttc_s) for d in planner.last_decisions
-    ]
+    return list(planner.last_decisions)
 
 
 class PlannerError(ProtocolError):

@@ -17,7 +17,7 @@ import socket
 import threading
 import time
 import uuid
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -101,6 +101,7 @@ class ServerStats(BaseModel):
     steps_compared: int
     steps_by_world: dict[str, int]
     refusals_by_code: dict[str, int]
+    safety_checks: dict[str, int] = {}  # plans the safety layer replaced, by what acted (a plan may count twice)
 
     def write(self, path: Path) -> None:
         path.write_text(self.model_dump_json(indent=2))
@@ -148,6 +149,7 @@ class Server:
         self.batch_sizes: deque[int] = deque(maxlen=10_000)  # the latest batches; totals below cover them all
         self._batches, self._planned = 0, 0
         self._displacement_sums_m, self._steps_compared = np.zeros(2), 0
+        self._safety_checks: Counter[str] = Counter()
         self.refusals: dict[str, int] = {}
         self.failure: BaseException | None = None
         self._refusal_log = _RefusalLog()
@@ -251,6 +253,7 @@ class Server:
             steps_compared=compared,
             steps_by_world=dict(self.worlds.served),
             refusals_by_code=dict(self.refusals),
+            safety_checks=dict(self._safety_checks),
         )
 
     def info(self) -> ServerInfo:
@@ -473,6 +476,8 @@ class Server:
         if result.displacement_m is not None:
             self._displacement_sums_m += result.displacement_m
             self._steps_compared += 1
+        for check in result.safety_checks:
+            self._safety_checks[check] += 1
         if self.recorder is not None:
             # No raster when the planner needed none: the recorder's worker renders it, as the planner would have.
             raster = result.raster if result.raster is not None else partial(rasterize, result.scene, pending.road_map)

@@ -64,6 +64,7 @@ def test_a_plan_into_a_stopped_car_is_replaced_and_the_ego_stops_before_it():
     assert speed < 0.5 and gap_m > 0.3, (speed, gap_m)  # stopped short of the car by more than the margin
     replaced = [d for d in decisions if d.intervened]
     assert replaced and replaced[0].reason == "collision" and replaced[0].ttc_s is not None
+    assert replaced[0].checks == ("collision",)
     assert 1.0 < replaced[0].ttc_s <= 3.0  # first flagged when constant speed would hit within the horizon
 
 
@@ -82,6 +83,7 @@ def test_a_plan_past_the_steering_limit_is_replaced():
     plan = np.stack([radius * np.sin(theta), radius * (1 - np.cos(theta)), theta], 1)
     decision = check_plan(plan, PlanningInput(scene(0.0, 10.0), straight_road()), SafetyConfig())
     assert decision.intervened and decision.reason.startswith("infeasible: curvature"), decision
+    assert decision.checks == ("infeasible",)
 
 
 def arc_plan(radius_m: float, speed_mps: float) -> np.ndarray:
@@ -247,6 +249,10 @@ def test_demo_with_safety_counts_the_interventions_per_1000_miles(tmp_path):
     result = json.loads(path.read_text())
     assert result["planner"] == "constant-velocity+safety"
     assert sum(e["interventions"] for e in result["episodes"]) == result["interventions_per_1000_miles"]["count"] > 0
+    # the server's count by check covers every replaced plan (one that was also sped up counts twice)
+    by_check = result["interventions_by_check"]
+    assert set(by_check) <= {"collision", "infeasible", "retimed", "escape"} and by_check.get("collision", 0) > 0
+    assert sum(by_check.values()) >= result["interventions_per_1000_miles"]["count"]
     assert result["collisions_per_1000_miles"]["total"]["count"] == 0, "constant velocity alone hits the braking lead"
 
 
@@ -290,6 +296,7 @@ def test_a_plan_a_little_beyond_full_drive_is_retimed_along_its_path_not_braked(
     (plan,) = layer.plan([item])
     decision = layer.last_decisions[0]
     assert decision.intervened and decision.reason.endswith("retimed to the vehicle's reach"), decision
+    assert decision.checks == ("retimed",)
     assert not check_plan(plan, item, SafetyConfig()).intervened  # what it drives is feasible and free
     np.testing.assert_allclose(plan[:, 1:], 0.0, atol=1e-9)  # the plan's own path (straight ahead)
     t = 0.1 * np.arange(1, 13)
@@ -306,7 +313,7 @@ def test_a_fast_car_closing_from_behind_gets_the_plan_sped_up_along_its_path_nev
     layer = SafetyLayer(fixed_planner(steady))
     (plan,) = layer.plan([item])
     decision = layer.last_decisions[0]
-    assert decision.intervened and "from behind" in decision.reason, decision
+    assert decision.intervened and "from behind" in decision.reason and decision.checks == ("escape",), decision
     assert decision.ttc_s is not None and 2.5 < decision.ttc_s < 3.0
     assert not check_plan(plan, item, SafetyConfig()).intervened
     np.testing.assert_allclose(plan[:, 1:], 0.0, atol=1e-9)  # the plan's own path

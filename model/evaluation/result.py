@@ -114,6 +114,11 @@ class EvalResult(BaseModel):
     interventions_per_1000_miles: RatePer1000Miles | None = Field(
         None, description="plans the server's safety layer replaced (0 where it never had to, or runs none)"
     )
+    interventions_by_check: dict[str, int] = Field(
+        default_factory=dict,
+        description="the server's count of the safety layer's replacements by what acted (collision, infeasible, "
+        "retimed, escape; a plan retimed or replaced and then sped up counts under both)",
+    )
     latency_ms: LatencySummary
     batching: Batching | None = None
     displacement: DisplacementSummary | None = None

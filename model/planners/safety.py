@@ -83,14 +83,21 @@ class SafetyConfig:
     min_speed_for_curvature_mps: float = 1.0  # below it, heading changes are manoeuvring, not curvature
 
 
+Check = Literal["collision", "infeasible", "retimed", "escape"]
+"""What made the layer replace a plan: a predicted collision or an infeasible plan (the fallback drove), a plan
+retimed to the vehicle's reach along its path, or an escape from a fast car behind (on top of any of these)."""
+
+
 @dataclass(frozen=True)
 class SafetyDecision:
-    """What the layer did with one plan: ``passed`` or ``replaced``; why; the predicted time to collision."""
+    """What the layer did with one plan: ``passed`` or ``replaced``; why (text, and ``checks`` in the order
+    they acted); the predicted time to collision."""
 
     action: Literal["passed", "replaced"]
     reason: str
     ttc_s: float | None = None
     retimable: bool = False  # its only fault is the timing along its path (reach_violation)
+    checks: tuple[Check, ...] = ()
 
     @property
     def intervened(self) -> bool:
@@ -130,7 +137,9 @@ class SafetyLayer:
         if decision.retimable:
             retimed = within_reach(plan, item.scene.ego_speed_mps, VehicleLimits.of(vehicle_of(item)))
             if not check_plan(retimed, item, self.config).intervened:
-                return retimed, replace(decision, reason=f"{decision.reason}; retimed to the vehicle's reach")
+                return retimed, replace(
+                    decision, reason=f"{decision.reason}; retimed to the vehicle's reach", checks=("retimed",)
+                )
         return self._fallback(item), decision
 
     def _escape(
@@ -159,8 +168,8 @@ class SafetyLayer:
             return plan, decision
         why = f"a faster car closes in from behind (ttc {ttc_s:.1f} s): sped up along the plan's path"
         if decision.intervened:
-            return faster, replace(decision, reason=f"{decision.reason}; {why}")
-        return faster, SafetyDecision("replaced", why, ttc_s)
+            return faster, replace(decision, reason=f"{decision.reason}; {why}", checks=(*decision.checks, "escape"))
+        return faster, SafetyDecision("replaced", why, ttc_s, checks=("escape",))
 
     def _fallback(self, item: PlanningInput) -> np.ndarray:
         try:
@@ -177,13 +186,13 @@ def check_plan(plan: np.ndarray, item: PlanningInput, config: SafetyConfig) -> S
     limits = VehicleLimits.of(vehicle_of(item))
     infeasible = feasibility_violation(plan, item.scene, limits, config)
     if infeasible is not None:
-        return SafetyDecision("replaced", f"infeasible: {infeasible}")
+        return SafetyDecision("replaced", f"infeasible: {infeasible}", checks=("infeasible",))
     unreachable = reach_violation(plan, item.scene.ego_speed_mps, limits, config)
     if unreachable is not None:
-        return SafetyDecision("replaced", f"infeasible: {unreachable}", retimable=True)
+        return SafetyDecision("replaced", f"infeasible: {unreachable}", retimable=True, checks=("infeasible",))
     ttc = collision_ttc_s(plan, item, config)
     if ttc is not None:
-        return SafetyDecision("replaced", "collision", ttc)
+        return SafetyDecision("replaced", "collision", ttc, checks=("collision",))
     return SafetyDecision("passed", "ok")
 
 
