@@ -73,6 +73,17 @@ def test_a_row_with_braked_steps_says_it_is_not_the_planners_alone():
     assert "| stopped (incomplete run) |" in markdown(table([clean, stopped]))
 
 
+def test_rows_of_a_safety_layer_show_the_plans_it_replaced_with_their_interval():
+    bare = _result("bcssn", 0, 10.0)
+    layered = EvalResult.build(
+        "bcssn+safety", bare.run, [EpisodeMetrics(**{**e.model_dump(), "interventions": 4}) for e in bare.episodes]
+    )
+    assert "plans replaced" not in markdown(table([bare, _result("expert", 0, 10.0)]))
+    text = markdown(table([bare, layered]))
+    assert "plans replaced /1000 mi [95% CI]" in text
+    assert "| 40 = 4000 [" in text and "| 0 = 0 [0, " in text  # 40 plans in 10 miles; none for bare BCSSN
+
+
 def test_lane_keeping_columns_need_one_probe_per_result():
     results = [_result("expert", 0, 3.0), _result("bcssn", 2, 2.0)]
     text = markdown(table(results, [_probe(-0.65), _probe(-0.02)]))

@@ -69,6 +69,8 @@ class TableRow(BaseModel):
     latency_ms_p50: float
     braked_steps: int = 0
     complete: bool = True
+    interventions_per_1000_miles: RatePer1000Miles | None = None
+    interventions_by_check: dict[str, int] = {}
     lane_keeping: LaneKeepingResponse | None = None
     total_overlaps_with: list[str]
 
@@ -118,6 +120,8 @@ def table(results: list[EvalResult], lane_keeping: list[LaneKeepingResponse] | N
                 latency_ms_p50=result.latency_ms.p50,
                 braked_steps=result.braked_steps,
                 complete=result.complete,
+                interventions_per_1000_miles=result.interventions_per_1000_miles,
+                interventions_by_check=result.interventions_by_check,
                 lane_keeping=probe,
                 total_overlaps_with=overlapping,
             )
@@ -127,6 +131,7 @@ def table(results: list[EvalResult], lane_keeping: list[LaneKeepingResponse] | N
 
 def markdown(data: Table) -> str:
     probed = any(row.lane_keeping is not None for row in data.rows)
+    layered = any(r.interventions_per_1000_miles and r.interventions_per_1000_miles.count for r in data.rows)
     head = [
         "planner",
         *(f"{c} /1000 mi [95% CI]" for c in COLUMNS),
@@ -138,6 +143,8 @@ def markdown(data: Table) -> str:
         "step p50 ms",
         "total CI overlaps",
     ]
+    if layered:  # a safety layer replaced plans somewhere: how often, beside the collisions it is there to avoid
+        head.append("plans replaced /1000 mi [95% CI]")
     if probed:
         head += ["lane keeping: y per m offset", "y per rad heading"]
     lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 2) + "---|"]
@@ -154,6 +161,9 @@ def markdown(data: Table) -> str:
             f"{row.latency_ms_p50:.1f}",
             ", ".join(row.total_overlaps_with) or "none (ranked)",
         ]
+        if layered:
+            replaced = row.interventions_per_1000_miles
+            cells.append("-" if replaced is None else f"{replaced.count} = {_rate_cell(replaced)}")
         if probed:
             probe = row.lane_keeping
             cells += (
