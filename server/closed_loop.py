@@ -259,28 +259,16 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
             outcome = _run_worlds(args, config, endpoint, partial, finished)
         wall_s = time.perf_counter() - started
         stats = _server_stats(stats_path)
-    batching, displacement = _server_figures(stats, reference_planner)
-    rerun, checks = outcome.rerun, Counter(stats.safety_checks if stats else {})
-    if earlier is not None:  # the server's figures of each part, as one (a stopped part's were never written)
-        batching = earlier.batching.and_then(batching) if earlier.batching else batching
-        displacement = earlier.displacement.and_then(displacement) if earlier.displacement else displacement
-        wall_s += earlier.wall_s or 0.0
-        rerun = sorted({*rerun, *earlier.rerun_episodes})
-        checks.update(earlier.interventions_by_check)
     result = EvalResult.build(
         stats.planner if stats else planner,
         run,
         outcome.episodes,
         label=label,
         checkpoint=checkpoint,
-        rerun_episodes=rerun,
         missing_episodes=outcome.missing,
         episodes_beyond_target=outcome.beyond_target,
-        wall_s=wall_s,
-        batching=batching,
-        displacement=displacement,
-        interventions_by_check=dict(checks),
         resumed_at=resumed_at,
+        **_figures_of_every_part(earlier, stats, reference_planner, outcome.rerun, wall_s),
     )
     print(format_table(result))
     print(extras_line(result))
@@ -330,18 +318,40 @@ def _check_keeps_every_episode(finished: list[EpisodeMetrics], target: EpisodeTa
         )
 
 
-def _server_figures(
-    stats: "ServerStats | None", reference_planner: str | None
-) -> tuple[Batching | None, DisplacementSummary | None]:
-    """The server's batching and, against ``reference_planner``, the plans' displacement errors."""
-    if stats is None:
-        return None, None
-    batching = Batching(batches=stats.batches, mean_batch_size=stats.mean_batch_size)
-    if reference_planner is None:
-        return batching, None
-    return batching, DisplacementSummary(
-        reference_planner=reference_planner, ade_m=stats.ade_m, fde_m=stats.fde_m, steps_compared=stats.steps_compared
+def _figures_of_every_part(
+    earlier: EvalResult | None,
+    stats: "ServerStats | None",
+    reference_planner: str | None,
+    rerun: list[int],
+    wall_s: float,
+) -> dict[str, Any]:
+    """The figures a result has beside its episodes, of this part of the run (its server's, its re-runs, its
+    wall time) and of the ``earlier`` part it went on from, as one (a stopped part wrote no server figures)."""
+    batching = None if stats is None else Batching(batches=stats.batches, mean_batch_size=stats.mean_batch_size)
+    displacement = (
+        None
+        if stats is None or reference_planner is None
+        else DisplacementSummary(
+            reference_planner=reference_planner,
+            ade_m=stats.ade_m,
+            fde_m=stats.fde_m,
+            steps_compared=stats.steps_compared,
+        )
     )
+    checks = Counter(stats.safety_checks if stats else {})
+    if earlier is not None:
+        batching = earlier.batching.and_then(batching) if earlier.batching else batching
+        displacement = earlier.displacement.and_then(displacement) if earlier.displacement else displacement
+        checks.update(earlier.interventions_by_check)
+        rerun = sorted({*rerun, *earlier.rerun_episodes})
+        wall_s += earlier.wall_s or 0.0
+    return {
+        "batching": batching,
+        "displacement": displacement,
+        "interventions_by_check": dict(checks),
+        "rerun_episodes": rerun,
+        "wall_s": wall_s,
+    }
 
 
 def _run_worlds(
