@@ -59,19 +59,39 @@ bench: setup
 bench-csharp: setup csharp-toolchain
 	$(BIN)/python bench/bench_csharp_client.py --json out/bench_csharp_client.json
 
-# The paper's Table 1 on our worlds: expert data (perturbed), every network trained with the same data
-# and the same budget (TABLE_MINUTES of one CPU thread each, two trainings at a time on two cores),
-# closed-loop eval on held-out seeds (one planner at a time, each on its many worlds: every row covers at
-# least TABLE_MILES miles, about 9 episodes per mile, with an exact 95 % interval on every rate).
-# `make table` starts from scratch; the file rules below let a single piece be redone.
+# The paper's Table 1 on our worlds, every row: expert data (perturbed), every network trained with the same
+# data and the same budget (TABLE_MINUTES of one CPU thread each, two trainings at a time on two cores), each row
+# evaluated closed loop on held-out seeds (one at a time, each on its many worlds: at least TABLE_MILES miles,
+# about 9 episodes per mile, an exact 95 % interval on every rate) and probed for lane keeping.
+# Rows: Urban Driver's four regimes of the vectorized network (issue 14; BC-perturb is also our ML Planner),
+# the raster networks (BCSSN in two sizes), the rule planners, and the safety layer over the ML Planner
+# (SafetyNet) and over BCSSN. `make table` starts from scratch: on the 2-core CPU that is about 2 hours of
+# training and 15 or more of evaluation; the file rules below let one row be made at a time, e.g.
+# make out/eval/bcssn-safety.json out/lane_keeping/bcssn-safety.json.
 TABLE_MINUTES ?= 20
 TABLE_MILES ?= 100
-NETWORKS := bcssn resnet50 repvgg_a0 vit_tiny
-TABLE_PLANNERS := expert constant-velocity $(NETWORKS)
+NETWORKS := bcssn bcssn_s resnet50 repvgg_a0 vit_tiny
+REGIMES := bc bc-perturb ms-prediction urban-driver
+TRAINED := $(addprefix vectorized-,$(REGIMES)) $(NETWORKS)
+TABLE_ROWS := $(addprefix vectorized-,$(REGIMES)) resnet50 repvgg_a0 vit_tiny safetynet bcssn bcssn_s \
+	bcssn-safety expert constant-velocity
+# Row names in the table (a row without one is named by its file).
+LABEL.vectorized-bc := BC (vectorized)
+LABEL.vectorized-bc-perturb := BC-perturb (vectorized) = ML Planner
+LABEL.vectorized-ms-prediction := MS Prediction (vectorized)
+LABEL.vectorized-urban-driver := Urban Driver (vectorized)
+LABEL.resnet50 := ResNet-50
+LABEL.repvgg_a0 := RepVGG-A0
+LABEL.vit_tiny := ViT-Tiny
+LABEL.safetynet := SafetyNet (ML Planner + safety layer)
+LABEL.bcssn := BCSSN (bcssn_t)
+LABEL.bcssn_s := BCSSN-S (bcssn_s)
+LABEL.bcssn-safety := BCSSN + safety layer
 TRAIN := OMP_NUM_THREADS=1 $(BIN)/bcssn-sim train --data out/data/train.zarr --val out/data/val.zarr \
 	--epochs 3 --batch-size 32 --lr 1e-3 --loss-weights 1 30 300 --patience 3 --seed 0 \
 	--max-minutes $(TABLE_MINUTES) --no-progress
-EVAL := $(BIN)/bcssn-sim eval --miles $(TABLE_MILES) --seed 0 --no-record
+ROW = $(basename $(notdir $@))
+EVAL = $(BIN)/bcssn-sim eval --miles $(TABLE_MILES) --seed 0 --no-record --label "$(or $(LABEL.$(ROW)),$(ROW))"
 LANE_KEEPING := $(BIN)/bcssn-sim lane-keeping --episodes 10 --seed 0
 TABLE_NOTE := Ours, on the bcssn-sim mock world (episodes of the scenario suite from held-out seed 0 on, until each \
 	row has at least $(TABLE_MILES) miles; dynamic ego, privileged perception); every network trained on the same 150 perturbed \
@@ -80,11 +100,12 @@ TABLE_NOTE := Ours, on the bcssn-sim mock world (episodes of the scenario suite 
 	per 1000 miles are front / side / rear / total with exact Poisson 95 % intervals (Garwood); rows whose total \
 	intervals overlap are not ranked against each other; ADE/FDE are the plans against the expert's plan on the same \
 	observations; lane keeping is bcssn-sim lane-keeping (the plan's lateral end point, m, per m of offset and per \
-	rad of heading error from the lane; the expert's answer is the target).
+	rad of heading error from the lane; the expert's answer is the target). Our ML Planner is the vectorized network \
+	trained BC-perturb, so its row is that one; SafetyNet and BCSSN + safety layer are those checkpoints behind --safety.
 
 table: setup
 	rm -rf out/data out/train out/eval out/lane_keeping
-	$(MAKE) -j2 $(foreach net,$(NETWORKS),out/train/$(net)/best.safetensors)
+	$(MAKE) -j2 $(foreach net,$(TRAINED),out/train/$(net)/best.safetensors)
 	$(MAKE) -j1 results/table1.md
 
 out/data/train.zarr: $(VENV)/.installed
@@ -97,12 +118,24 @@ out/data/val.zarr: $(VENV)/.installed
 
 # Checkpoints are results (the shipped one is copied from here), not intermediate files to delete.
 .PRECIOUS: out/train/%/best.safetensors
+out/train/vectorized-%/best.safetensors: | out/data/train.zarr out/data/val.zarr
+	rm -rf out/train/vectorized-$*
+	$(TRAIN) --model vectorized --regime $* --out out/train/vectorized-$*
+
 out/train/%/best.safetensors: | out/data/train.zarr out/data/val.zarr
 	rm -rf out/train/$*
 	$(TRAIN) --model $* --out out/train/$*
 
+# What each row plans with: a rule planner, a trained checkpoint, or one behind the safety layer.
+ML_PLANNER := out/train/vectorized-bc-perturb/best.safetensors
 out/eval/expert.json out/eval/constant-velocity.json: out/eval/%.json: $(VENV)/.installed
 	$(EVAL) --planner $* --json $@
+
+out/eval/safetynet.json: $(ML_PLANNER)
+	$(EVAL) --planner safetynet --checkpoint $< --json $@
+
+out/eval/bcssn-safety.json: out/train/bcssn/best.safetensors
+	$(EVAL) --planner network --checkpoint $< --safety --json $@
 
 out/eval/%.json: out/train/%/best.safetensors
 	$(EVAL) --planner network --checkpoint $< --json $@
@@ -110,23 +143,22 @@ out/eval/%.json: out/train/%/best.safetensors
 out/lane_keeping/expert.json out/lane_keeping/constant-velocity.json: out/lane_keeping/%.json: $(VENV)/.installed
 	$(LANE_KEEPING) --planner $* --json $@
 
+out/lane_keeping/safetynet.json: $(ML_PLANNER)
+	OMP_NUM_THREADS=1 $(LANE_KEEPING) --planner safetynet --checkpoint $< --json $@
+
+out/lane_keeping/bcssn-safety.json: out/train/bcssn/best.safetensors
+	OMP_NUM_THREADS=1 $(LANE_KEEPING) --planner network --checkpoint $< --safety --json $@
+
 out/lane_keeping/%.json: out/train/%/best.safetensors
 	OMP_NUM_THREADS=1 $(LANE_KEEPING) --planner network --checkpoint $< --json $@
 
-results/table1.md: $(foreach planner,$(TABLE_PLANNERS),out/eval/$(planner).json out/lane_keeping/$(planner).json)
-	$(BIN)/bcssn-sim report $(foreach planner,$(TABLE_PLANNERS),out/eval/$(planner).json) \
-	  --lane-keeping $(foreach planner,$(TABLE_PLANNERS),out/lane_keeping/$(planner).json) \
+results/table1.md: $(foreach row,$(TABLE_ROWS),out/eval/$(row).json out/lane_keeping/$(row).json)
+	$(BIN)/bcssn-sim report $(foreach row,$(TABLE_ROWS),out/eval/$(row).json) \
+	  --lane-keeping $(foreach row,$(TABLE_ROWS),out/lane_keeping/$(row).json) \
 	  --out results/table1 --note "$(TABLE_NOTE)"
 
-# Urban Driver's four regimes (issue 14): the vectorized network trained with the table's data, command and
-# budget, one checkpoint per regime (`make vectorized`; not part of `make table`). The table's rules above
-# evaluate them as they do the raster networks: make out/eval/vectorized-bc.json out/lane_keeping/vectorized-bc.json
-REGIMES := bc bc-perturb ms-prediction urban-driver
+# Urban Driver's four regimes alone (issue 14): `make vectorized` trains their checkpoints with the table's data,
+# command and budget (make table trains them too).
 .PHONY: vectorized
-.PRECIOUS: out/train/vectorized-%/best.safetensors
 vectorized: setup
 	$(MAKE) -j2 $(foreach regime,$(REGIMES),out/train/vectorized-$(regime)/best.safetensors)
-
-out/train/vectorized-%/best.safetensors: | out/data/train.zarr out/data/val.zarr
-	rm -rf out/train/vectorized-$*
-	$(TRAIN) --model vectorized --regime $* --out out/train/vectorized-$*

@@ -1,0 +1,92 @@
+"""`make table` makes every row of Table 1: Urban Driver's four regimes, ML Planner, ResNet-50, RepVGG, ViT,
+SafetyNet, BCSSN in two sizes, BCSSN + safety, expert and constant-velocity, each trained with the same
+command and budget, evaluated on TABLE_MILES (100) miles and probed for lane keeping (read from `make -n`)."""
+
+import shlex
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+ROWS = {
+    "BC (vectorized)": ["--planner", "network", "--checkpoint", "out/train/vectorized-bc/best.safetensors"],
+    "BC-perturb (vectorized) = ML Planner": [
+        "--planner",
+        "network",
+        "--checkpoint",
+        "out/train/vectorized-bc-perturb/best.safetensors",
+    ],
+    "MS Prediction (vectorized)": [
+        "--planner",
+        "network",
+        "--checkpoint",
+        "out/train/vectorized-ms-prediction/best.safetensors",
+    ],
+    "Urban Driver (vectorized)": [
+        "--planner",
+        "network",
+        "--checkpoint",
+        "out/train/vectorized-urban-driver/best.safetensors",
+    ],
+    "ResNet-50": ["--planner", "network", "--checkpoint", "out/train/resnet50/best.safetensors"],
+    "RepVGG-A0": ["--planner", "network", "--checkpoint", "out/train/repvgg_a0/best.safetensors"],
+    "ViT-Tiny": ["--planner", "network", "--checkpoint", "out/train/vit_tiny/best.safetensors"],
+    "SafetyNet (ML Planner + safety layer)": [
+        "--planner",
+        "safetynet",
+        "--checkpoint",
+        "out/train/vectorized-bc-perturb/best.safetensors",
+    ],
+    "BCSSN (bcssn_t)": ["--planner", "network", "--checkpoint", "out/train/bcssn/best.safetensors"],
+    "BCSSN-S (bcssn_s)": ["--planner", "network", "--checkpoint", "out/train/bcssn_s/best.safetensors"],
+    "BCSSN + safety layer": ["--planner", "network", "--checkpoint", "out/train/bcssn/best.safetensors", "--safety"],
+    "expert": ["--planner", "expert"],
+    "constant-velocity": ["--planner", "constant-velocity"],
+}
+
+
+def _dry_run(target: str) -> list[list[str]]:
+    # -B: every rule as if nothing were made yet (out/ may hold files from an earlier run)
+    done = subprocess.run(["make", "-n", "-B", target], cwd=REPO_ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    return [shlex.split(line) for line in done.stdout.replace("\\\n", " ").splitlines() if "bcssn-sim" in line]
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
+def test_make_table_evaluates_and_probes_every_row_of_table_1():
+    commands = _dry_run("results/table1.md")
+    evals = {c[c.index("--label") + 1]: c for c in commands if "eval" in c}
+    assert set(evals) == set(ROWS)
+    for label, planner in ROWS.items():
+        command = evals[label]
+        assert command[command.index("--miles") + 1] == "100" and "--seed" in command, command
+        flags = command[command.index("--planner") : command.index("--json")]
+        assert flags == planner, (label, flags)
+    probes = [c for c in commands if "lane-keeping" in c]
+    assert len(probes) == len(ROWS)
+    (report,) = [c for c in commands if "report" in c]
+    assert sum(arg.startswith("out/eval/") for arg in report) == len(ROWS)
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
+def test_make_table_trains_every_network_with_the_same_command_and_budget():
+    trainings = [c for c in _dry_run("results/table1.md") if "train" in c]
+    models = sorted(
+        c[c.index("--model") + 1] + (f":{c[c.index('--regime') + 1]}" if "--regime" in c else "") for c in trainings
+    )
+    assert models == sorted(
+        [
+            "bcssn",
+            "bcssn_s",
+            "resnet50",
+            "repvgg_a0",
+            "vit_tiny",
+            *(f"vectorized:{r}" for r in ("bc", "bc-perturb", "ms-prediction", "urban-driver")),
+        ]
+    )
+
+    shared = {tuple(c[: c.index("--model")]) for c in trainings}  # data, epochs, loss weights, budget
+    assert len(shared) == 1, shared
+    assert all(c[c.index("--max-minutes") + 1] == "20" for c in trainings)
