@@ -77,7 +77,7 @@ TABLE_ROWS := $(addprefix vectorized-,$(REGIMES)) resnet50 repvgg_a0 vit_tiny sa
 	bcssn-safety expert constant-velocity
 # Row names in the table (a row without one is named by its file).
 LABEL.vectorized-bc := BC (vectorized)
-LABEL.vectorized-bc-perturb := BC-perturb (vectorized) = ML Planner
+LABEL.vectorized-bc-perturb := BC-perturb (vectorized), our ML Planner
 LABEL.vectorized-ms-prediction := MS Prediction (vectorized)
 LABEL.vectorized-urban-driver := Urban Driver (vectorized)
 LABEL.resnet50 := ResNet-50
@@ -152,10 +152,15 @@ out/lane_keeping/bcssn-safety.json: out/train/bcssn/best.safetensors
 out/lane_keeping/%.json: out/train/%/best.safetensors
 	OMP_NUM_THREADS=1 $(LANE_KEEPING) --planner network --checkpoint $< --json $@
 
+# The published figures (collisions per 1000 miles on l5kit, as the issues quote them: Urban Driver's paper for its
+# four regimes, SafetyNet's for ML Planner and SafetyNet, BCSSN's for BCSSN), in a column of their own.
+PAPER := --paper "BC (vectorized)=1471" --paper "BC-perturb (vectorized), our ML Planner=765 (BC-perturb); 91.5 (ML Planner)" \
+	--paper "MS Prediction (vectorized)=198" --paper "Urban Driver (vectorized)=162" \
+	--paper "SafetyNet (ML Planner + safety layer)=4.6" --paper "BCSSN (bcssn_t)=3.7"
 results/table1.md: $(foreach row,$(TABLE_ROWS),out/eval/$(row).json out/lane_keeping/$(row).json)
 	$(BIN)/bcssn-sim report $(foreach row,$(TABLE_ROWS),out/eval/$(row).json) \
 	  --lane-keeping $(foreach row,$(TABLE_ROWS),out/lane_keeping/$(row).json) \
-	  --out results/table1 --note "$(TABLE_NOTE)"
+	  --out results/table1 --note "$(TABLE_NOTE)" $(PAPER)
 
 # Urban Driver's four regimes alone (issue 14): `make vectorized` trains their checkpoints with the table's data,
 # command and budget (make table trains them too).

@@ -117,6 +117,7 @@ def test_python_dash_m_runs_the_same_cli():
         (["eval", "--planner-threads", "0"], "--planner-threads: 0 is not a positive integer"),
         (["eval", "--planner-micro-batch", "0"], "--planner-micro-batch: 0 is not a positive integer"),
         (["eval", "--planner-device", "tpu"], "--planner-device: 'tpu' is not a planner device"),
+        (["report", "a.json", "--out", "t", "--paper", "nonsense"], "--paper: 'nonsense' is not ROW=FIGURES"),
         (["serve", "--zenoh-config", "/nonexistent.json5"], "--zenoh-config: no such file: /nonexistent.json5"),
     ],
 )

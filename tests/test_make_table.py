@@ -12,7 +12,7 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parents[1]
 ROWS = {
     "BC (vectorized)": ["--planner", "network", "--checkpoint", "out/train/vectorized-bc/best.safetensors"],
-    "BC-perturb (vectorized) = ML Planner": [
+    "BC-perturb (vectorized), our ML Planner": [
         "--planner",
         "network",
         "--checkpoint",
@@ -68,6 +68,8 @@ def test_make_table_evaluates_and_probes_every_row_of_table_1():
     assert len(probes) == len(ROWS)
     (report,) = [c for c in commands if "report" in c]
     assert sum(arg.startswith("out/eval/") for arg in report) == len(ROWS)
+    paper = dict(report[i + 1].split("=", 1) for i, arg in enumerate(report) if arg == "--paper")
+    assert set(paper) <= set(ROWS) and paper["BCSSN (bcssn_t)"] == "3.7"  # the published figures name real rows
 
 
 @pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")

@@ -84,6 +84,17 @@ def test_rows_of_a_safety_layer_show_the_plans_it_replaced_with_their_interval()
     assert "| 40 = 4000 [" in text and "| 0 = 0 [0, " in text  # 40 plans in 10 miles; none for bare BCSSN
 
 
+def test_published_figures_stand_in_a_column_of_their_own_and_must_name_a_row():
+    rows = [_result("bcssn", 2, 2.0), _result("expert", 0, 3.0)]
+    assert "paper, on l5kit" not in markdown(table(rows))
+    text = markdown(table(rows, paper={"bcssn": "3.7"}))
+    (bcssn_line,) = [line for line in text.splitlines() if line.startswith("| bcssn |")]
+    assert "paper, on l5kit (not ours): total /1000 mi" in text and bcssn_line.endswith("| 3.7 |")
+    assert [line for line in text.splitlines() if line.startswith("| expert |")][0].endswith("| - |")
+    with pytest.raises(ValueError, match="not in the table: \\['BCSSN'\\]"):
+        table(rows, paper={"BCSSN": "3.7"})
+
+
 def test_lane_keeping_columns_need_one_probe_per_result():
     results = [_result("expert", 0, 3.0), _result("bcssn", 2, 2.0)]
     text = markdown(table(results, [_probe(-0.65), _probe(-0.02)]))

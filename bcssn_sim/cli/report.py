@@ -29,6 +29,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="bcssn-sim lane-keeping --json files, one per result, in the same order",
     )
     parser.add_argument("--note", default="", help="text printed under the table in the markdown")
+    parser.add_argument(
+        "--paper",
+        action="append",
+        default=[],
+        type=_paper_cell,
+        metavar="ROW=FIGURES",
+        help="a published figure for row ROW (its name in the table), shown in a column of its own that says "
+        "it is the paper's, on l5kit, not ours, e.g. --paper 'BCSSN (bcssn_t)=3.7' (repeatable)",
+    )
     parser.set_defaults(run=run)
 
 
@@ -47,12 +56,19 @@ def run(args: argparse.Namespace) -> int:
                 for path in args.lane_keeping
             ]
         )
-        text = table(results, probes, args.note).write(args.out)
+        text = table(results, probes, args.note, paper=dict(args.paper)).write(args.out)
     except (OSError, ValueError) as exc:
         print(f"bcssn-sim report: {exc}", file=sys.stderr)
         return 2
     print(text, end="")
     return 0
+
+
+def _paper_cell(text: str) -> tuple[str, str]:
+    row, sep, figures = text.partition("=")
+    if not sep or not row.strip() or not figures.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} is not ROW=FIGURES")
+    return row.strip(), figures.strip()
 
 
 def _read(model: type[EvalResult] | type[LaneKeepingResponse], path: Path, what: str):

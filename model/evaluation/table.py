@@ -56,6 +56,9 @@ def format_table(result: EvalResult) -> str:
     return "\n".join(lines)
 
 
+PAPER_COLUMN = "paper, on l5kit (not ours): total /1000 mi"
+
+
 class TableRow(BaseModel):
     name: str
     planner: str
@@ -73,6 +76,7 @@ class TableRow(BaseModel):
     interventions_by_check: dict[str, int] = {}
     lane_keeping: LaneKeepingResponse | None = None
     total_overlaps_with: list[str]
+    paper: str | None = None  # the published figure for this row (on l5kit, not ours), where one was given
 
 
 class Table(BaseModel):
@@ -87,8 +91,14 @@ class Table(BaseModel):
         return text
 
 
-def table(results: list[EvalResult], lane_keeping: list[LaneKeepingResponse] | None = None, note: str = "") -> Table:
-    """One row per result, in the given order; ``lane_keeping``: one probe per result."""
+def table(
+    results: list[EvalResult],
+    lane_keeping: list[LaneKeepingResponse] | None = None,
+    note: str = "",
+    paper: dict[str, str] | None = None,
+) -> Table:
+    """One row per result, in the given order; ``lane_keeping``: one probe per result; ``paper``: row name ->
+    the published figure, kept in a column of its own."""
     if lane_keeping is not None and len(lane_keeping) != len(results):
         raise ValueError(
             f"{len(lane_keeping)} lane-keeping files for {len(results)} eval results: give one per planner"
@@ -96,6 +106,10 @@ def table(results: list[EvalResult], lane_keeping: list[LaneKeepingResponse] | N
     names = [r.name for r in results]
     if len(set(names)) != len(names):
         raise ValueError(f"two results share a row name in {names}: give them labels (eval --label)")
+    paper = paper or {}
+    unknown = sorted(set(paper) - set(names))
+    if unknown:
+        raise ValueError(f"--paper names rows that are not in the table: {unknown}; the rows are {names}")
     probes: list[LaneKeepingResponse | None] = list(lane_keeping) if lane_keeping else [None] * len(results)
     rows = []
     for result, probe in zip(results, probes, strict=True):
@@ -124,6 +138,7 @@ def table(results: list[EvalResult], lane_keeping: list[LaneKeepingResponse] | N
                 interventions_by_check=result.interventions_by_check,
                 lane_keeping=probe,
                 total_overlaps_with=overlapping,
+                paper=paper.get(result.name),
             )
         )
     return Table(rows=rows, note=note)
@@ -145,6 +160,9 @@ def markdown(data: Table) -> str:
     ]
     if layered:  # a safety layer replaced plans somewhere: how often, beside the collisions it is there to avoid
         head.append("plans replaced /1000 mi [95% CI]")
+    published = any(row.paper is not None for row in data.rows)
+    if published:
+        head.append(PAPER_COLUMN)
     if probed:
         head += ["lane keeping: y per m offset", "y per rad heading"]
     lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 2) + "---|"]
@@ -164,6 +182,8 @@ def markdown(data: Table) -> str:
         if layered:
             replaced = row.interventions_per_1000_miles
             cells.append("-" if replaced is None else f"{replaced.count} = {_rate_cell(replaced)}")
+        if published:
+            cells.append(row.paper or "-")
         if probed:
             probe = row.lane_keeping
             cells += (
