@@ -220,6 +220,8 @@ def measure_in_tree(tree: Path, planner: str, worlds: int, args: argparse.Namesp
         command += ["--ceiling-seconds", str(args.ceiling_seconds), "--json", str(out)]
         if args.world_processes:
             command += ["--world-processes", str(args.world_processes)]
+        if args.planner_threads:
+            command += ["--planner-threads", args.planner_threads]
         env = {**os.environ, "PYTHONPATH": str(tree)}
         subprocess.run(command, cwd=tree, env=env, check=True, stdout=subprocess.DEVNULL)
         return json.loads(out.read_text())["planners"][planner][0]  # one row: one world count, one round
@@ -253,8 +255,8 @@ def main() -> int:
     thread_counts: list[int | None] = (
         [None] if args.planner_threads is None else [int(t) for t in args.planner_threads.split(",")]
     )
-    if args.baseline_tree and thread_counts != [None]:
-        parser.error("--planner-threads and --baseline-tree measure different things: give one")
+    if args.baseline_tree and len(thread_counts) > 1:
+        parser.error("with --baseline-tree, --planner-threads takes one count (both trees run with it)")
     report: dict = {
         "benchmark": "eval",
         "cpus": os.cpu_count(),
@@ -271,7 +273,7 @@ def main() -> int:
             for worlds in counts:
                 if args.baseline_tree:
                     before.append({**measure_in_tree(args.baseline_tree, planner, worlds, args), "round": round_})
-                for threads in thread_counts:  # alternately, so each count meets the same load
+                for threads in thread_counts:  # alternately, so that each count meets the same load
                     rows.append({**measure_row(planner, worlds, args, threads), "round": round_})
                 if before:
                     print(_versus(planner, rows[-1], before[-1]), flush=True)

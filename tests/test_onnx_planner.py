@@ -10,8 +10,14 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 from test_planners import ROUTE_MAP, _scene
 
-from model.planners.base import PLANNER_MICRO_BATCH_ENV, PlanningInput, planner_micro_batch, planning_input
-from model.planners.onnx import OnnxRasterPlanner, OnnxSignatureError
+from model.planners.base import (
+    PLANNER_MICRO_BATCH_ENV,
+    PLANNER_SPINNING_ENV,
+    PlanningInput,
+    planner_micro_batch,
+    planning_input,
+)
+from model.planners.onnx import OnnxRasterPlanner, OnnxSignatureError, cpu_session_options
 from model.planners.registry import make_planner
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -93,6 +99,21 @@ def test_a_batch_runs_in_micro_batches_in_order_and_whole(tmp_path, monkeypatch,
     values = [0.25 * k for k in range(5)]  # exact in float32; 5 is no multiple of 2 or 4: a partial last chunk
     plans = planner.plan(batch_of([np.full(RASTER, value, np.float32) for value in values]))
     np.testing.assert_allclose(plans[:, 0, 0], [15.0 * value for value in values], rtol=1e-6)
+
+
+@pytest.mark.parametrize(("setting", "entry"), [(None, "0"), ("0", "0"), ("1", "1")])
+def test_onnx_runtime_threads_sleep_between_runs_unless_asked_to_spin(monkeypatch, setting, entry):
+    if setting is not None:
+        monkeypatch.setenv(PLANNER_SPINNING_ENV, setting)
+    options = cpu_session_options(threads=2)
+    assert options.intra_op_num_threads == 2
+    assert options.get_session_config_entry("session.intra_op.allow_spinning") == entry
+
+
+def test_a_bad_spinning_setting_is_refused_by_name(monkeypatch):
+    monkeypatch.setenv(PLANNER_SPINNING_ENV, "yes")
+    with pytest.raises(ValueError, match=f"{PLANNER_SPINNING_ENV} must be 0 or 1"):
+        cpu_session_options(threads=None)
 
 
 @pytest.mark.parametrize("value", ["0", "-2", "four", ""])

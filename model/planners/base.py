@@ -135,6 +135,19 @@ def planner_device() -> str:
         raise ValueError(f"{PLANNER_DEVICE_ENV}: {exc}") from None
 
 
+PLANNER_SPINNING_ENV = "BCSSN_PLANNER_SPINNING"
+
+
+def planner_spinning() -> bool:
+    """Whether ONNX Runtime's intra-op threads spin-wait for work between runs (``BCSSN_PLANNER_SPINNING=1``,
+    ONNX Runtime's own default) or sleep (0, ours: in the closed loop the planner runs in bursts, and threads
+    spinning between them hold the cores the world processes step on). Only matters with more than one thread."""
+    value = os.environ.get(PLANNER_SPINNING_ENV, "0")
+    if value not in ("0", "1"):
+        raise ValueError(f"{PLANNER_SPINNING_ENV} must be 0 or 1, got {value[:40]!r}")
+    return value == "1"
+
+
 PLANNER_MICRO_BATCH_ENV = "BCSSN_PLANNER_MICRO_BATCH"
 # On the CPU a raster network's time per sample grows with the batch once its activations leave the caches:
 # BCSSN on ONNX Runtime at one thread, 64 rasters run whole took 1.1x to 3.1x their time in calls of 2, 16

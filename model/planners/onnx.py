@@ -19,7 +19,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from model.planners.base import TRAJECTORY_STEPS, PlanningInput, planner_micro_batch, planner_threads
+from model.planners.base import (
+    TRAJECTORY_STEPS,
+    PlanningInput,
+    planner_micro_batch,
+    planner_spinning,
+    planner_threads,
+)
 from model.planners.learned import Forward, stacked_rasters
 from unity_protocol.messages import RASTER_SHAPE
 
@@ -79,6 +85,18 @@ def _tensor_problems(role: str, arg: "onnxruntime.NodeArg", shapes: tuple[tuple[
     return problems
 
 
+def cpu_session_options(threads: int | None) -> "onnxruntime.SessionOptions":
+    """A planner's ONNX Runtime options on the CPU: ``threads`` intra-op threads (None: ONNX Runtime's default,
+    all cores), spinning as ``planner_spinning()`` says."""
+    import onnxruntime
+
+    options = onnxruntime.SessionOptions()
+    if threads is not None:
+        options.intra_op_num_threads = threads
+    options.add_session_config_entry("session.intra_op.allow_spinning", "1" if planner_spinning() else "0")
+    return options
+
+
 def onnx_forward(path: Path | str, threads: int | None = None, micro_batch: int | None = None) -> Forward:
     """A checked ONNX Runtime session on the CPU as a forward function of NHWC raster batches; ``threads``:
     intra-op threads (None: ONNX Runtime's default, all cores); ``micro_batch``: run a batch in chunks of at
@@ -89,11 +107,10 @@ def onnx_forward(path: Path | str, threads: int | None = None, micro_batch: int 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no ONNX model at {path} (`bcssn-sim export --onnx {path.name}` writes ours)")
-    options = onnxruntime.SessionOptions()
-    if threads is not None:
-        options.intra_op_num_threads = threads
     try:
-        session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        session = onnxruntime.InferenceSession(
+            str(path), cpu_session_options(threads), providers=["CPUExecutionProvider"]
+        )
     except Exception as exc:  # ORT's own errors are one type per cause; the user needs the file and the cause
         raise ValueError(f"ONNX Runtime cannot load {path}: {exc}") from exc
     signature = signature_of(session, path)

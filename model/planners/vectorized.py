@@ -49,11 +49,9 @@ def onnx_scene_forward(path: Path, threads: int | None = None) -> SceneForward:
     import onnxruntime
 
     from model.networks.vectorized import INPUT_NAMES
+    from model.planners.onnx import cpu_session_options
 
-    options = onnxruntime.SessionOptions()
-    if threads is not None:
-        options.intra_op_num_threads = threads
-    session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    session = onnxruntime.InferenceSession(str(path), cpu_session_options(threads), providers=["CPUExecutionProvider"])
     names = tuple(arg.name for arg in session.get_inputs())
     if names != INPUT_NAMES:
         raise ValueError(f"{path} has inputs {names}, expected the vectorized network's {INPUT_NAMES}")
