@@ -95,6 +95,26 @@ def test_published_figures_stand_in_a_column_of_their_own_and_must_name_a_row():
         table(rows, paper={"BCSSN": "3.7"})
 
 
+def test_by_scenario_each_results_episodes_are_split_where_they_happened():
+    result = _result("bcssn", 2, 10.0)  # episode 0 (plain) has the collisions: make half the episodes cut_in
+    result = EvalResult.build(
+        "bcssn",
+        result.run,
+        [
+            EpisodeMetrics(**{**e.model_dump(), "scenario": "cut_in" if e.episode_id % 2 else "plain"})
+            for e in result.episodes
+        ],
+    )
+    data = table([result], by_scenario=True)
+    assert [(r.scenario, r.episodes) for r in data.by_scenario] == [("plain", 5), ("cut_in", 5)]
+    assert data.by_scenario[0].collisions_per_1000_miles.total.count == 3
+    assert data.by_scenario[1].collisions_per_1000_miles.total.count == 0
+    text = markdown(data)
+    assert "| bcssn | plain | 5 | 5.00 | 2/1/0 | 600 [" in text
+    assert "| bcssn | cut_in | 5 | 5.00 | 0/0/0 | 0 [0, " in text
+    assert "| scenario |" not in markdown(table([result]))
+
+
 def test_lane_keeping_columns_need_one_probe_per_result():
     results = [_result("expert", 0, 3.0), _result("bcssn", 2, 2.0)]
     text = markdown(table(results, [_probe(-0.65), _probe(-0.02)]))

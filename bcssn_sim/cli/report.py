@@ -30,6 +30,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--note", default="", help="text printed under the table in the markdown")
     parser.add_argument(
+        "--by-scenario",
+        action="store_true",
+        help="a second table: each result's episodes split by scenario (where the collisions happened)",
+    )
+    parser.add_argument(
         "--paper",
         action="append",
         default=[],
@@ -56,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
                 for path in args.lane_keeping
             ]
         )
-        text = table(results, probes, args.note, paper=dict(args.paper)).write(args.out)
+        text = table(results, probes, args.note, paper=dict(args.paper), by_scenario=args.by_scenario).write(args.out)
     except (OSError, ValueError) as exc:
         print(f"bcssn-sim report: {exc}", file=sys.stderr)
         return 2

@@ -79,9 +79,21 @@ class TableRow(BaseModel):
     paper: str | None = None  # the published figure for this row (on l5kit, not ours), where one was given
 
 
+class ScenarioRow(BaseModel):
+    """One planner's episodes of one scenario: where its collisions (and its layer's replacements) happened."""
+
+    name: str
+    scenario: str
+    episodes: int
+    miles: float
+    collisions_per_1000_miles: CollisionRates
+    interventions_per_1000_miles: RatePer1000Miles
+
+
 class Table(BaseModel):
     rows: list[TableRow]
     note: str = ""
+    by_scenario: list[ScenarioRow] = []
 
     def write(self, path_without_suffix) -> str:
         """Writes PATH.md and PATH.json; returns the markdown."""
@@ -91,11 +103,32 @@ class Table(BaseModel):
         return text
 
 
+def scenario_rows(result: EvalResult) -> list[ScenarioRow]:
+    """``result``'s episodes split by scenario (in the suite's order of first appearance)."""
+    scenarios = list(dict.fromkeys(e.scenario for e in result.episodes))
+    rows = []
+    for scenario in scenarios:
+        episodes = [e for e in result.episodes if e.scenario == scenario]
+        miles = sum(e.miles for e in episodes)
+        rows.append(
+            ScenarioRow(
+                name=result.name,
+                scenario=scenario,
+                episodes=len(episodes),
+                miles=miles,
+                collisions_per_1000_miles=CollisionRates.of(episodes),
+                interventions_per_1000_miles=RatePer1000Miles.of(sum(e.interventions for e in episodes), miles),
+            )
+        )
+    return rows
+
+
 def table(
     results: list[EvalResult],
     lane_keeping: list[LaneKeepingResponse] | None = None,
     note: str = "",
     paper: dict[str, str] | None = None,
+    by_scenario: bool = False,
 ) -> Table:
     """One row per result, in the given order; ``lane_keeping``: one probe per result; ``paper``: row name ->
     the published figure, kept in a column of its own."""
@@ -141,7 +174,9 @@ def table(
                 paper=paper.get(result.name),
             )
         )
-    return Table(rows=rows, note=note)
+    return Table(
+        rows=rows, note=note, by_scenario=[row for r in results for row in scenario_rows(r)] if by_scenario else []
+    )
 
 
 def markdown(data: Table) -> str:
@@ -191,7 +226,31 @@ def markdown(data: Table) -> str:
             )
         lines.append("| " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
+    if data.by_scenario:
+        text += "\n" + _scenario_markdown(data.by_scenario)
     return text + (f"\n{data.note}\n" if data.note else "")
+
+
+def _scenario_markdown(rows: list[ScenarioRow]) -> str:
+    layered = any(row.interventions_per_1000_miles.count for row in rows)
+    head = ["planner", "scenario", "episodes", "miles", "collisions f/s/r", "total /1000 mi [95% CI]"]
+    head += ["plans replaced /1000 mi [95% CI]"] if layered else []
+    lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2)]
+    for row in rows:
+        rates = row.collisions_per_1000_miles
+        cells = [
+            row.name,
+            row.scenario,
+            str(row.episodes),
+            f"{row.miles:.2f}",
+            f"{rates.front.count}/{rates.side.count}/{rates.rear.count}",
+            _rate_cell(rates.total),
+        ]
+        if layered:
+            replaced = row.interventions_per_1000_miles
+            cells.append(f"{replaced.count} = {_rate_cell(replaced)}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _name_cell(row: TableRow) -> str:
