@@ -101,8 +101,8 @@ def test_a_batch_runs_in_micro_batches_in_order_and_whole(tmp_path, monkeypatch,
     np.testing.assert_allclose(plans[:, 0, 0], [15.0 * value for value in values], rtol=1e-6)
 
 
-@pytest.mark.parametrize(("setting", "entry"), [(None, "0"), ("0", "0"), ("1", "1")])
-def test_onnx_runtime_threads_sleep_between_runs_unless_asked_to_spin(monkeypatch, setting, entry):
+@pytest.mark.parametrize(("setting", "entry"), [(None, "1"), ("0", "0"), ("1", "1")])
+def test_onnx_runtime_threads_spin_between_runs_unless_asked_to_sleep(monkeypatch, setting, entry):
     if setting is not None:
         monkeypatch.setenv(PLANNER_SPINNING_ENV, setting)
     options = cpu_session_options(threads=2)

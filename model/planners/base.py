@@ -139,10 +139,11 @@ PLANNER_SPINNING_ENV = "BCSSN_PLANNER_SPINNING"
 
 
 def planner_spinning() -> bool:
-    """Whether ONNX Runtime's intra-op threads spin-wait for work between runs (``BCSSN_PLANNER_SPINNING=1``,
-    ONNX Runtime's own default) or sleep (0, ours: in the closed loop the planner runs in bursts, and threads
-    spinning between them hold the cores the world processes step on). Only matters with more than one thread."""
-    value = os.environ.get(PLANNER_SPINNING_ENV, "0")
+    """Whether ONNX Runtime's intra-op threads spin-wait for work between runs (1, its default) or sleep
+    (``BCSSN_PLANNER_SPINNING=0``: for a machine where the planner's threads share cores with other work between
+    its bursts). Only matters with more than one thread; on the 2-core machine, at 2 threads and 4 worlds,
+    sleeping measured 0.88x and 1.03x of spinning (bench/bench_eval.py against a tree that spins): no gain."""
+    value = os.environ.get(PLANNER_SPINNING_ENV, "1")
     if value not in ("0", "1"):
         raise ValueError(f"{PLANNER_SPINNING_ENV} must be 0 or 1, got {value[:40]!r}")
     return value == "1"
