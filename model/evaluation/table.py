@@ -200,7 +200,8 @@ def markdown(data: Table) -> str:
         head.append(PAPER_COLUMN)
     if probed:
         head += ["lane keeping: y per m offset", "y per rad heading"]
-    lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 2) + "---|"]
+    left = {"planner", "total CI overlaps"}  # text columns; the figures are right-aligned
+    lines = ["| " + " | ".join(head) + " |", "|" + "".join("---|" if h in left else "---:|" for h in head)]
     for row in data.rows:
         rates = row.collisions_per_1000_miles
         cells = [
