@@ -72,10 +72,21 @@ def _copy_from_proxy(proxy: str, copy: Path, steps: int) -> None:
         saver.wait(timeout=30)
 
 
+def _interruptible() -> None:
+    """Ctrl-C reaches a foreground process, whose SIGINT is at its default. A test suite started as a shell's
+    background job (`make test &`, nohup) passes SIGINT on ignored, and Python then never raises
+    KeyboardInterrupt: the replay child gets the default back, as a user's terminal gives it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_replay_web(path: Path, env: dict[str, str], web_port: int) -> tuple[subprocess.Popen[str], str]:
     """``bcssn-sim replay PATH --web`` as a user runs it; the process and the URL it prints."""
     replay = subprocess.Popen(
-        cli("replay", str(path), "--web", "--web-port", str(web_port)), stdout=subprocess.PIPE, text=True, env=env
+        cli("replay", str(path), "--web", "--web-port", str(web_port)),
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+        preexec_fn=_interruptible,
     )
     try:
         line = read_line_containing(replay, "http://", STARTUP_S)
