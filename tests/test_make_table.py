@@ -10,37 +10,28 @@ from pathlib import Path
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _network(checkpoint: str) -> list[str]:
+    return ["--planner", "network", "--checkpoint", checkpoint]
+
+
 ROWS = {
-    "BC (vectorized)": ["--planner", "network", "--checkpoint", "out/train/vectorized-bc/best.safetensors"],
-    "BC-perturb (vectorized), our ML Planner": [
-        "--planner",
-        "network",
-        "--checkpoint",
-        "out/train/vectorized-bc-perturb/best.safetensors",
-    ],
-    "MS Prediction (vectorized)": [
-        "--planner",
-        "network",
-        "--checkpoint",
-        "out/train/vectorized-ms-prediction/best.safetensors",
-    ],
-    "Urban Driver (vectorized)": [
-        "--planner",
-        "network",
-        "--checkpoint",
-        "out/train/vectorized-urban-driver/best.safetensors",
-    ],
-    "ResNet-50": ["--planner", "network", "--checkpoint", "out/train/resnet50/best.safetensors"],
-    "RepVGG-A0": ["--planner", "network", "--checkpoint", "out/train/repvgg_a0/best.safetensors"],
-    "ViT-Tiny": ["--planner", "network", "--checkpoint", "out/train/vit_tiny/best.safetensors"],
+    "BC (vectorized)": _network("out/train/vectorized-bc/best.safetensors"),
+    "BC-perturb (vectorized), our ML Planner": _network("out/train/vectorized-bc-perturb/best.safetensors"),
+    "MS Prediction (vectorized)": _network("out/train/vectorized-ms-prediction/best.safetensors"),
+    "Urban Driver (vectorized)": _network("out/train/vectorized-urban-driver/best.safetensors"),
+    "ResNet-50": _network("out/train/resnet50/best.safetensors"),
+    "RepVGG-A0": _network("out/train/repvgg_a0/best.safetensors"),
+    "ViT-Tiny": _network("out/train/vit_tiny/best.safetensors"),
     "SafetyNet (ML Planner + safety layer)": [
         "--planner",
         "safetynet",
         "--checkpoint",
         "out/train/vectorized-bc-perturb/best.safetensors",
     ],
-    "BCSSN (bcssn_t)": ["--planner", "network", "--checkpoint", "out/train/bcssn/best.safetensors"],
-    "BCSSN-S (bcssn_s)": ["--planner", "network", "--checkpoint", "out/train/bcssn_s/best.safetensors"],
+    "BCSSN (bcssn_t)": _network("out/train/bcssn/best.safetensors"),
+    "BCSSN-S (bcssn_s)": _network("out/train/bcssn_s/best.safetensors"),
     "BCSSN + safety layer": ["--planner", "network", "--checkpoint", "out/train/bcssn/best.safetensors", "--safety"],
     "expert": ["--planner", "expert"],
     "constant-velocity": ["--planner", "constant-velocity"],
