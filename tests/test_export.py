@@ -2,6 +2,8 @@
 
 import argparse
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import onnx
@@ -63,3 +65,19 @@ def test_export_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     assert args.run(args) == 0
     assert (tmp_path / "out.onnx").is_file()
     assert "max |onnxruntime - torch|" in capsys.readouterr().out
+
+
+def test_export_does_not_warn_about_torchvision_operators(tmp_path: Path) -> None:
+    """torchvision cannot sit beside this torch; the exporter's lines about its missing operators went to every
+    `eval` user's terminal. Its own process: the exporter registers operators (and logs) once per process."""
+    script = (
+        "import sys; from pathlib import Path; from model.networks import create_network; "
+        "from model.training.export import export_onnx; "
+        f"export_onnx(create_network('vit_tiny', **{SMALL['vit_tiny']!r}).eval(), Path(sys.argv[1]), {{}}, 64)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path / "vit.onnx")], capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "vit.onnx").is_file()
+    assert "torchvision" not in done.stderr, done.stderr

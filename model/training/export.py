@@ -6,7 +6,10 @@ without a raster (the vectorized planner) names its own inputs through ``example
 """
 
 import json
+import logging
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +23,9 @@ from model.networks import prepare_for_inference
 
 INPUT_NAME = "raster"
 OUTPUT_NAME = "trajectory"
+# Logs one warning per torchvision operator it cannot register: torchvision cannot be installed beside this torch,
+# and no network here uses its operators, so those lines only alarm whoever runs `eval` or `export`.
+TORCHVISION_REGISTRATION_LOGGER = "torch.onnx._internal.exporter._registration"
 
 
 def export_onnx(model: nn.Module, path: Path, metadata: dict[str, Any], image_size: int = 224) -> Path:
@@ -29,7 +35,7 @@ def export_onnx(model: nn.Module, path: Path, metadata: dict[str, Any], image_si
     example = example_inputs(model, 2, torch.Generator().manual_seed(0), image_size)
     batch_dim = torch.export.Dim("batch")  # one symbol: every input shares the batch
     path.parent.mkdir(parents=True, exist_ok=True)
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _quiet(TORCHVISION_REGISTRATION_LOGGER):
         warnings.simplefilter("ignore")  # the exporter's deprecation chatter is not actionable here
         torch.onnx.export(
             model,
@@ -45,6 +51,18 @@ def export_onnx(model: nn.Module, path: Path, metadata: dict[str, Any], image_si
     onnx.helper.set_model_props(document, {key: json.dumps(value) for key, value in metadata.items()})
     onnx.save(document, str(path))
     return path
+
+
+@contextmanager
+def _quiet(logger_name: str) -> Iterator[None]:
+    """Only errors from ``logger_name`` while the block runs; its level as it was afterwards."""
+    logger = logging.getLogger(logger_name)
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 def example_inputs(
