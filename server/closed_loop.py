@@ -339,16 +339,19 @@ def _figures_of_every_part(
         )
     )
     checks = Counter(stats.safety_checks if stats else {})
+    safety_layer = None if stats is None else stats.safety_layer
     if earlier is not None:
         batching = earlier.batching.and_then(batching) if earlier.batching else batching
         displacement = earlier.displacement.and_then(displacement) if earlier.displacement else displacement
         checks.update(earlier.interventions_by_check)
+        safety_layer = earlier.safety_layer if safety_layer is None else safety_layer
         rerun = sorted({*rerun, *earlier.rerun_episodes})
         wall_s += earlier.wall_s or 0.0
     return {
         "batching": batching,
         "displacement": displacement,
         "interventions_by_check": dict(checks),
+        "safety_layer": safety_layer,
         "rerun_episodes": rerun,
         "wall_s": wall_s,
     }

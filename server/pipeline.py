@@ -131,6 +131,11 @@ class PlanningPipeline:
         )
 
 
+def has_safety_layer(planner: Planner) -> bool:
+    """Whether ``planner``'s plans pass through a safety layer (``--safety``, or a planner built behind one)."""
+    return isinstance(planner, SafetyLayer)
+
+
 def safety_decisions(planner: Planner, count: int) -> list[SafetyDecision | None]:
     """What a safety layer decided for each plan of the batch just planned (None without a layer)."""
     if not isinstance(planner, SafetyLayer) or len(planner.last_decisions) != count:

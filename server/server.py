@@ -35,7 +35,7 @@ from model.planners.base import Planner
 from model.raster import rasterize
 from model.scene import RoadMap
 from server.outbox import Outbox
-from server.pipeline import PlannerError, PlanningPipeline, StepRequest, StepResult
+from server.pipeline import PlannerError, PlanningPipeline, StepRequest, StepResult, has_safety_layer
 from server.settings import ServerSettings
 from server.worlds import WorldRegistry, WorldState
 from unity_protocol import keys
@@ -101,6 +101,7 @@ class ServerStats(BaseModel):
     steps_compared: int
     steps_by_world: dict[str, int]
     refusals_by_code: dict[str, int]
+    safety_layer: bool = False  # the planner's plans pass through a safety layer
     safety_checks: dict[str, int] = {}  # plans the safety layer replaced, by what acted (a plan may count twice)
 
     def write(self, path: Path) -> None:
@@ -253,6 +254,7 @@ class Server:
             steps_compared=compared,
             steps_by_world=dict(self.worlds.served),
             refusals_by_code=dict(self.refusals),
+            safety_layer=has_safety_layer(self.planner),
             safety_checks=dict(self._safety_checks),
         )
 

@@ -37,6 +37,7 @@ def test_a_demo_session_is_recorded_and_reads_back_with_the_worlds_metrics(tmp_p
     )
     metrics = EvalResult.read(metrics_path)
     summary = summarize_recording(rrd)
+    assert metrics.safety_layer is False and metrics.layer_replacements() is None  # the server said: no layer
 
     assert summary.has_footer
     assert summary.planners == ["constant-velocity"]
@@ -63,7 +64,7 @@ def test_the_safety_layers_verdicts_are_recorded_and_read_back_as_the_worlds_int
     subprocess.run(command, check=True, timeout=240)
     metrics = EvalResult.read(metrics_path)
     (episode,) = summarize_recording(rrd).episodes
-    assert metrics.interventions_per_1000_miles is not None
+    assert metrics.interventions_per_1000_miles is not None and metrics.safety_layer is True
     interventions = metrics.interventions_per_1000_miles.count
     assert interventions > 0
     assert episode.safety is not None and episode.safety.steps_checked == episode.steps == metrics.steps

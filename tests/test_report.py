@@ -81,7 +81,28 @@ def test_rows_of_a_safety_layer_show_the_plans_it_replaced_with_their_interval()
     assert "plans replaced" not in markdown(table([bare, _result("expert", 0, 10.0)]))
     text = markdown(table([bare, layered]))
     assert "plans replaced /1000 mi [95% CI]" in text
-    assert "| 40 = 4000 [" in text and "| 0 = 0 [0, " in text  # 40 plans in 10 miles; none for bare BCSSN
+    assert "| 40 = 4000 [" in text  # 40 plans in 10 miles
+    assert _row(text, "bcssn").endswith("| - |")  # no layer: not "0 replaced"
+
+
+def test_a_layer_that_replaced_nothing_is_told_from_no_layer():
+    """The server says whether a layer ran; a file from before it said counts a layer where one replaced a plan."""
+    said = {name: _result(name, 0, 10.0).model_copy(update={"safety_layer": ran}) for name, ran in _LAYERS.items()}
+    text = markdown(table(list(said.values())))
+    assert _row(text, "idle-layer").endswith("| 0 = 0 [0, 369] |")  # 0 in 10 miles: bounded by the interval
+    assert _row(text, "no-layer").endswith("| - |") and _row(text, "unsaid").endswith("| - |")
+    scenarios = markdown(table(list(said.values()), by_scenario=True)).split("\n\n")[1]
+    assert _row(scenarios, "idle-layer").endswith("| 0 = 0 [0, 369] |")
+    assert _row(scenarios, "no-layer").endswith("| - |")
+    assert said["unsaid"].layer_replacements() is None and said["idle-layer"].layer_replacements() is not None
+
+
+_LAYERS = {"idle-layer": True, "no-layer": False, "unsaid": None}
+
+
+def _row(text: str, start: str) -> str:
+    (line,) = [line for line in text.splitlines() if line.startswith(f"| {start} |")]
+    return line
 
 
 def test_published_figures_stand_in_a_column_of_their_own_and_must_name_a_row():

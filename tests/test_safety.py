@@ -247,7 +247,7 @@ def test_demo_with_safety_counts_the_interventions_per_1000_miles(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(path.read_text())
-    assert result["planner"] == "constant-velocity+safety"
+    assert result["planner"] == "constant-velocity+safety" and result["safety_layer"] is True
     assert sum(e["interventions"] for e in result["episodes"]) == result["interventions_per_1000_miles"]["count"] > 0
     # the server's count by check covers every replaced plan (one that was also sped up counts twice)
     by_check = result["interventions_by_check"]

@@ -112,12 +112,19 @@ class EvalResult(BaseModel):
     miles: float = Field(ge=0)
     collisions_per_1000_miles: CollisionRates
     interventions_per_1000_miles: RatePer1000Miles | None = Field(
-        None, description="plans the server's safety layer replaced (0 where it never had to, or runs none)"
+        None,
+        description="plans the server's safety layer replaced (0 where it never had to, or where none ran: see "
+        "safety_layer and layer_replacements)",
     )
     interventions_by_check: dict[str, int] = Field(
         default_factory=dict,
         description="the server's count of the safety layer's replacements by what acted (collision, infeasible, "
         "retimed, escape; a plan retimed or replaced and then sped up counts under both)",
+    )
+    safety_layer: bool | None = Field(
+        None,
+        description="whether the server's planner passed its plans through a safety layer; None where the server "
+        "did not say (a run stopped before its end, or a file from before this field)",
     )
     latency_ms: LatencySummary
     batching: Batching | None = None
@@ -152,6 +159,15 @@ class EvalResult(BaseModel):
     @property
     def name(self) -> str:
         return self.label or self.planner
+
+    def layer_replacements(self) -> RatePer1000Miles | None:
+        """Plans the safety layer replaced per 1000 miles; None where no layer ran, so that a table can tell "no
+        layer" from "a layer that replaced nothing". Where the server did not say, a layer ran if it replaced any."""
+        rate = self.interventions_per_1000_miles
+        layered = self.safety_layer
+        if layered is None:
+            layered = bool(self.interventions_by_check) or bool(rate and rate.count)
+        return rate if layered else None
 
     @property
     def steps_per_s(self) -> float | None:

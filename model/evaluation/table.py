@@ -87,7 +87,7 @@ class ScenarioRow(BaseModel):
     episodes: int
     miles: float
     collisions_per_1000_miles: CollisionRates
-    interventions_per_1000_miles: RatePer1000Miles
+    interventions_per_1000_miles: RatePer1000Miles | None = None  # None: no safety layer
 
 
 class Table(BaseModel):
@@ -106,6 +106,7 @@ class Table(BaseModel):
 def scenario_rows(result: EvalResult) -> list[ScenarioRow]:
     """``result``'s episodes split by scenario (in the suite's order of first appearance)."""
     scenarios = list(dict.fromkeys(e.scenario for e in result.episodes))
+    layered = result.layer_replacements() is not None
     rows = []
     for scenario in scenarios:
         episodes = [e for e in result.episodes if e.scenario == scenario]
@@ -117,7 +118,9 @@ def scenario_rows(result: EvalResult) -> list[ScenarioRow]:
                 episodes=len(episodes),
                 miles=miles,
                 collisions_per_1000_miles=CollisionRates.of(episodes),
-                interventions_per_1000_miles=RatePer1000Miles.of(sum(e.interventions for e in episodes), miles),
+                interventions_per_1000_miles=(
+                    RatePer1000Miles.of(sum(e.interventions for e in episodes), miles) if layered else None
+                ),
             )
         )
     return rows
@@ -167,7 +170,7 @@ def table(
                 latency_ms_p50=result.latency_ms.p50,
                 braked_steps=result.braked_steps,
                 complete=result.complete,
-                interventions_per_1000_miles=result.interventions_per_1000_miles,
+                interventions_per_1000_miles=result.layer_replacements(),
                 interventions_by_check=result.interventions_by_check,
                 lane_keeping=probe,
                 total_overlaps_with=overlapping,
@@ -181,7 +184,7 @@ def table(
 
 def markdown(data: Table) -> str:
     probed = any(row.lane_keeping is not None for row in data.rows)
-    layered = any(r.interventions_per_1000_miles and r.interventions_per_1000_miles.count for r in data.rows)
+    layered = any(r.interventions_per_1000_miles is not None for r in data.rows)
     head = [
         "planner",
         *(f"{c} /1000 mi [95% CI]" for c in COLUMNS),
@@ -233,7 +236,7 @@ def markdown(data: Table) -> str:
 
 
 def _scenario_markdown(rows: list[ScenarioRow]) -> str:
-    layered = any(row.interventions_per_1000_miles.count for row in rows)
+    layered = any(row.interventions_per_1000_miles for row in rows)
     head = ["planner", "scenario", "episodes", "miles", "collisions f/s/r", "total /1000 mi [95% CI]"]
     head += ["plans replaced /1000 mi [95% CI]"] if layered else []
     lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2)]
@@ -249,7 +252,7 @@ def _scenario_markdown(rows: list[ScenarioRow]) -> str:
         ]
         if layered:
             replaced = row.interventions_per_1000_miles
-            cells.append(f"{replaced.count} = {_rate_cell(replaced)}")
+            cells.append("-" if replaced is None else f"{replaced.count} = {_rate_cell(replaced)}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
