@@ -95,8 +95,8 @@ EVAL = $(BIN)/bcssn-sim eval --miles $(TABLE_MILES) --seed 0 --no-record --label
 LANE_KEEPING := $(BIN)/bcssn-sim lane-keeping --episodes 10 --seed 0
 TABLE_NOTE := Ours, on the bcssn-sim mock world (episodes of the scenario suite from held-out seed 0 on, until each \
 	row has at least $(TABLE_MILES) miles; dynamic ego, privileged perception); every network trained on the same 150 perturbed \
-	expert episodes (seeds 1000-1149) with the same command, loss weights and budget ($(TABLE_MINUTES) minutes of one \
-	CPU thread; make table). Not the paper's numbers: the paper evaluated on l5kit with its semantic map. Collisions \
+	expert episodes (seeds 1000-1149) with the same command, loss weights and budget (3 epochs or $(TABLE_MINUTES) minutes of one \
+	CPU thread, whichever comes first; make table). Not the paper's numbers: the paper evaluated on l5kit with its semantic map. Collisions \
 	per 1000 miles are front / side / rear / total with exact Poisson 95 % intervals (Garwood); rows whose total \
 	intervals overlap are not ranked against each other; ADE/FDE are the plans against the expert's plan on the same \
 	observations; lane keeping is bcssn-sim lane-keeping (the plan's lateral end point, m, per m of offset and per \
