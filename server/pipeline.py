@@ -13,6 +13,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass, replace
+from typing import TypeGuard
 
 import numpy as np
 
@@ -131,14 +132,14 @@ class PlanningPipeline:
         )
 
 
-def has_safety_layer(planner: Planner) -> bool:
+def has_safety_layer(planner: Planner) -> TypeGuard[SafetyLayer]:
     """Whether ``planner``'s plans pass through a safety layer (``--safety``, or a planner built behind one)."""
     return isinstance(planner, SafetyLayer)
 
 
 def safety_decisions(planner: Planner, count: int) -> list[SafetyDecision | None]:
     """What a safety layer decided for each plan of the batch just planned (None without a layer)."""
-    if not isinstance(planner, SafetyLayer) or len(planner.last_decisions) != count:
+    if not has_safety_layer(planner) or len(planner.last_decisions) != count:
         return [None] * count
     return list(planner.last_decisions)
 

@@ -236,7 +236,7 @@ def markdown(data: Table) -> str:
 
 
 def _scenario_markdown(rows: list[ScenarioRow]) -> str:
-    layered = any(row.interventions_per_1000_miles for row in rows)
+    layered = any(row.interventions_per_1000_miles is not None for row in rows)
     head = ["planner", "scenario", "episodes", "miles", "collisions f/s/r", "total /1000 mi [95% CI]"]
     head += ["plans replaced /1000 mi [95% CI]"] if layered else []
     lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2)]
