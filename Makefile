@@ -87,9 +87,11 @@ LABEL.safetynet := SafetyNet (ML Planner + safety layer)
 LABEL.bcssn := BCSSN (bcssn_t)
 LABEL.bcssn_s := BCSSN-S (bcssn_s)
 LABEL.bcssn-safety := BCSSN + safety layer
-TRAIN := OMP_NUM_THREADS=1 $(BIN)/bcssn-sim train --data out/data/train.zarr --val out/data/val.zarr \
-	--epochs 3 --batch-size 32 --lr 1e-3 --loss-weights 1 30 300 --patience 3 --seed 0 \
-	--max-minutes $(TABLE_MINUTES) --no-progress
+# $(call TRAIN_AT,LR,MINUTES): the table's training command at a peak learning rate and a budget
+TRAIN_AT = OMP_NUM_THREADS=1 $(BIN)/bcssn-sim train --data out/data/train.zarr --val out/data/val.zarr \
+	--epochs 3 --batch-size 32 --lr $(1) --loss-weights 1 30 300 --patience 3 --seed 0 \
+	--max-minutes $(2) --no-progress
+TRAIN := $(call TRAIN_AT,1e-3,$(TABLE_MINUTES))
 ROW = $(basename $(notdir $@))
 EVAL = $(BIN)/bcssn-sim eval --miles $(TABLE_MILES) --seed 0 --no-record --label "$(or $(LABEL.$(ROW)),$(ROW))"
 LANE_KEEPING := $(BIN)/bcssn-sim lane-keeping --episodes 10 --seed 0
@@ -104,9 +106,9 @@ TABLE_NOTE := Ours, on the bcssn-sim mock world (episodes of the scenario suite 
 	trained BC-perturb, so its row is that one; SafetyNet and BCSSN + safety layer are those checkpoints behind --safety.
 
 table: setup
-	rm -rf out/data out/train out/eval out/lane_keeping
+	rm -rf out/data out/train out/dagger out/eval out/lane_keeping
 	$(MAKE) -j2 $(foreach net,$(TRAINED),out/train/$(net)/best.safetensors)
-	$(MAKE) -j1 results/table1.md
+	$(MAKE) -j1 results/table1.md results/dagger.md
 
 out/data/train.zarr: $(VENV)/.installed
 	rm -rf $@
@@ -161,6 +163,45 @@ results/table1.md: $(foreach row,$(TABLE_ROWS),out/eval/$(row).json out/lane_kee
 	$(BIN)/bcssn-sim report $(foreach row,$(TABLE_ROWS),out/eval/$(row).json) \
 	  --lane-keeping $(foreach row,$(TABLE_ROWS),out/lane_keeping/$(row).json) \
 	  --out results/table1 --note "$(TABLE_NOTE)" $(PAPER)
+
+# DAgger before and after with the same training minutes (issue 15). Both rows start from the table's BCSSN and train
+# 2 x DAGGER_MINUTES more: `bcssn-dagger` is round 0 (DAGGER_MINUTES on the expert data) and one DAgger round (round
+# 0 drives DAGGER_EPISODES episodes from seed 2000, the expert labels every 5th state it reaches, then DAGGER_MINUTES
+# on the expert data plus those labels); `bcssn-no-dagger` is round 0 and DAGGER_MINUTES more on the expert data alone.
+# The rows run one at a time: the collection drives worlds, which would take minutes from a training beside it.
+DAGGER_MINUTES ?= 10
+DAGGER_EPISODES ?= 40
+DAGGER := out/dagger/bcssn-dagger
+LABEL.bcssn-dagger := BCSSN + DAgger (1 round)
+LABEL.bcssn-no-dagger := BCSSN, same minutes without DAgger
+FINE_TUNE := $(call TRAIN_AT,3e-4,$(DAGGER_MINUTES)) --model bcssn
+$(DAGGER)/round_1/best.safetensors: out/train/bcssn/best.safetensors
+	rm -rf $(DAGGER)
+	$(FINE_TUNE) --init-checkpoint $< --out $(DAGGER) --dagger-rounds 1 --dagger-episodes $(DAGGER_EPISODES) \
+	  --dagger-label-every 5
+
+# Round 0 is made by the DAgger run above.
+out/dagger/bcssn-no-dagger/best.safetensors: $(DAGGER)/round_1/best.safetensors
+	rm -rf out/dagger/bcssn-no-dagger
+	$(FINE_TUNE) --init-checkpoint $(DAGGER)/round_0/best.safetensors --out out/dagger/bcssn-no-dagger
+
+CHECKPOINT.bcssn-dagger := $(DAGGER)/round_1/best.safetensors
+CHECKPOINT.bcssn-no-dagger := out/dagger/bcssn-no-dagger/best.safetensors
+.SECONDEXPANSION:
+out/eval/bcssn-dagger.json out/eval/bcssn-no-dagger.json: out/eval/%.json: $$(CHECKPOINT.$$*)
+	$(EVAL) --planner network --checkpoint $< --json $@
+
+out/lane_keeping/bcssn-dagger.json out/lane_keeping/bcssn-no-dagger.json: out/lane_keeping/%.json: $$(CHECKPOINT.$$*)
+	OMP_NUM_THREADS=1 $(LANE_KEEPING) --planner network --checkpoint $< --json $@
+
+DAGGER_ROWS := bcssn bcssn-no-dagger bcssn-dagger
+DAGGER_NOTE := Ours, on the bcssn-sim mock world, evaluated as Table 1 (at least $(TABLE_MILES) miles from held-out seed 0). \
+	BCSSN (bcssn_t) is Table 1's row; the two rows below it train 2 x $(DAGGER_MINUTES) more minutes from it (lr 3e-4, \
+	otherwise the table's command): with one DAgger round ($(DAGGER_EPISODES) episodes driven by round 0, every 5th state \
+	labelled by the expert) or on the expert data alone (make results/dagger.md).
+results/dagger.md: $(foreach row,$(DAGGER_ROWS),out/eval/$(row).json out/lane_keeping/$(row).json)
+	$(BIN)/bcssn-sim report $(foreach row,$(DAGGER_ROWS),out/eval/$(row).json) \
+	  --lane-keeping $(foreach row,$(DAGGER_ROWS),out/lane_keeping/$(row).json) --out results/dagger --note "$(DAGGER_NOTE)"
 
 # Urban Driver's four regimes alone (issue 14): `make vectorized` trains their checkpoints with the table's data,
 # command and budget (make table trains them too).

@@ -1,6 +1,7 @@
 """`make table` makes every row of Table 1: Urban Driver's four regimes, ML Planner, ResNet-50, RepVGG, ViT,
 SafetyNet, BCSSN in two sizes, BCSSN + safety, expert and constant-velocity, each trained with the same
-command and budget, evaluated on TABLE_MILES (100) miles and probed for lane keeping (read from `make -n`)."""
+command and budget, evaluated on TABLE_MILES (100) miles and probed for lane keeping; and DAgger's before and
+after at the same minutes (read from `make -n`)."""
 
 import shlex
 import shutil
@@ -83,3 +84,29 @@ def test_make_table_trains_every_network_with_the_same_command_and_budget():
     shared = {tuple(c[: c.index("--model")]) for c in trainings}  # data, epochs, loss weights, budget
     assert len(shared) == 1, shared
     assert all(c[c.index("--max-minutes") + 1] == "20" for c in trainings)
+
+
+def _flag(command: list[str], flag: str) -> str:
+    return command[command.index(flag) + 1]
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
+def test_make_dagger_compares_one_round_against_the_same_minutes_on_the_expert_data():
+    commands = _dry_run("results/dagger.md")
+    trainings = {_flag(c, "--out"): c for c in commands if "train" in c}
+    table, dagger, plain = (
+        trainings[f"out/{run}"] for run in ("train/bcssn", "dagger/bcssn-dagger", "dagger/bcssn-no-dagger")
+    )
+    assert _flag(dagger, "--init-checkpoint") == "out/train/bcssn/best.safetensors"
+    assert _flag(plain, "--init-checkpoint") == "out/dagger/bcssn-dagger/round_0/best.safetensors"
+    # one command and budget per round: the DAgger run trains round 0 and round 1, the other round 0's weights once more
+    assert dagger[: dagger.index("--init-checkpoint")] == plain[: plain.index("--init-checkpoint")]
+    assert _flag(dagger, "--dagger-rounds") == "1" and "--dagger-rounds" not in plain
+    assert dagger[: dagger.index("--lr")] == table[: table.index("--lr")]  # the table's data
+    evals = {_flag(c, "--label"): _flag(c, "--checkpoint") for c in commands if "eval" in c}
+    assert evals == {
+        "BCSSN (bcssn_t)": "out/train/bcssn/best.safetensors",
+        "BCSSN, same minutes without DAgger": "out/dagger/bcssn-no-dagger/best.safetensors",
+        "BCSSN + DAgger (1 round)": "out/dagger/bcssn-dagger/round_1/best.safetensors",
+    }
+    assert {_flag(c, "--miles") for c in commands if "eval" in c} == {"100"}
