@@ -11,6 +11,7 @@ from bridge.client import WorldClient
 from bridge.convert import waypoints
 from model.data.dataset_dir import DatasetWriter, open_dataset
 from model.data.l5kit_zarr import L5kitZarr
+from model.evaluation.l5kit_closed_loop import summarize
 from model.planners.expert import ExpertPlanner
 from model.planners.registry import make_planner
 from server.closed_loop import free_endpoint
@@ -19,7 +20,7 @@ from server.settings import ServerSettings
 from unity_protocol.messages import Action, Controls, WorldHello
 from world.loop import plan_action, run_episode, run_local_episode
 from world.recording import EpisodeRecorder
-from world.replay import ReplayError, ReplayWorld, parse_scenes, replay_scenes, summarize
+from world.replay import ReplayError, ReplayWorld, parse_scenes, replay_scenes
 from world.sim import MockWorld
 
 

@@ -193,8 +193,9 @@ def run_replay(args: argparse.Namespace) -> int:
     from bridge.client import WorldClient
     from model.data.dataset_dir import open_dataset
     from model.data.l5kit_zarr import DatasetError
+    from model.evaluation.l5kit_closed_loop import format_summary, summarize
     from unity_protocol.messages import WorldHello
-    from world.replay import ReplayError, ReplayWorld, format_summary, parse_scenes, replay_scenes, summarize
+    from world.replay import ReplayError, ReplayWorld, parse_scenes, replay_scenes
 
     try:
         dataset = open_dataset(args.replay)
