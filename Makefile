@@ -162,7 +162,7 @@ PAPER := --paper "BC (vectorized)=1471" --paper "BC-perturb (vectorized), our ML
 results/table1.md: $(foreach row,$(TABLE_ROWS),out/eval/$(row).json out/lane_keeping/$(row).json)
 	$(BIN)/bcssn-sim report $(foreach row,$(TABLE_ROWS),out/eval/$(row).json) \
 	  --lane-keeping $(foreach row,$(TABLE_ROWS),out/lane_keeping/$(row).json) \
-	  --out results/table1 --note "$(TABLE_NOTE)" $(PAPER)
+	  --by-scenario --out results/table1 --note "$(TABLE_NOTE)" $(PAPER)
 
 # DAgger before and after with the same training minutes (issue 15). Both rows start from the table's BCSSN and train
 # 2 x DAGGER_MINUTES more: `bcssn-dagger` is round 0 (DAGGER_MINUTES on the expert data) and one DAgger round (round
@@ -201,7 +201,7 @@ DAGGER_NOTE := Ours, on the bcssn-sim mock world, evaluated as Table 1 (at least
 	labelled by the expert) or on the expert data alone (make results/dagger.md).
 results/dagger.md: $(foreach row,$(DAGGER_ROWS),out/eval/$(row).json out/lane_keeping/$(row).json)
 	$(BIN)/bcssn-sim report $(foreach row,$(DAGGER_ROWS),out/eval/$(row).json) \
-	  --lane-keeping $(foreach row,$(DAGGER_ROWS),out/lane_keeping/$(row).json) --out results/dagger --note "$(DAGGER_NOTE)"
+	  --lane-keeping $(foreach row,$(DAGGER_ROWS),out/lane_keeping/$(row).json) --by-scenario --out results/dagger --note "$(DAGGER_NOTE)"
 
 # Urban Driver's four regimes alone (issue 14): `make vectorized` trains their checkpoints with the table's data,
 # command and budget (make table trains them too).
