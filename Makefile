@@ -65,9 +65,9 @@ bench-csharp: setup csharp-toolchain
 # about 9 episodes per mile, an exact 95 % interval on every rate) and probed for lane keeping.
 # Rows: Urban Driver's four regimes of the vectorized network (issue 14; BC-perturb is also our ML Planner),
 # the raster networks (BCSSN in two sizes), the rule planners, and the safety layer over the ML Planner
-# (SafetyNet) and over BCSSN. `make table` starts from scratch: on the 2-core CPU that is about 2 hours of
-# training and 15 or more of evaluation; the file rules below let one row be made at a time, e.g.
-# make out/eval/bcssn-safety.json out/lane_keeping/bcssn-safety.json.
+# (SafetyNet) and over BCSSN; then DAgger's before and after (results/dagger.md, below). `make table` starts from
+# scratch: on the 2-core CPU that is about 2.5 hours of training and 12 or more of evaluation; the file rules
+# below let one row be made at a time, e.g. make out/eval/bcssn-safety.json out/lane_keeping/bcssn-safety.json.
 TABLE_MINUTES ?= 20
 TABLE_MILES ?= 100
 NETWORKS := bcssn bcssn_s resnet50 repvgg_a0 vit_tiny
