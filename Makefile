@@ -139,7 +139,10 @@ out/eval/safetynet.json: $(ML_PLANNER)
 out/eval/bcssn-safety.json: out/train/bcssn/best.safetensors
 	$(EVAL) --planner network --checkpoint $< --safety --json $@
 
-out/eval/%.json: out/train/%/best.safetensors
+# A network row plans with its own training's checkpoint, unless it names another (CHECKPOINT.ROW: DAgger's rows).
+CHECKPOINT_OF = $(or $(CHECKPOINT.$(1)),out/train/$(1)/best.safetensors)
+.SECONDEXPANSION:
+out/eval/%.json: $$(call CHECKPOINT_OF,$$*)
 	$(EVAL) --planner network --checkpoint $< --json $@
 
 out/lane_keeping/expert.json out/lane_keeping/constant-velocity.json: out/lane_keeping/%.json: $(VENV)/.installed
@@ -151,7 +154,7 @@ out/lane_keeping/safetynet.json: $(ML_PLANNER)
 out/lane_keeping/bcssn-safety.json: out/train/bcssn/best.safetensors
 	OMP_NUM_THREADS=1 $(LANE_KEEPING) --planner network --checkpoint $< --safety --json $@
 
-out/lane_keeping/%.json: out/train/%/best.safetensors
+out/lane_keeping/%.json: $$(call CHECKPOINT_OF,$$*)
 	OMP_NUM_THREADS=1 $(LANE_KEEPING) --planner network --checkpoint $< --json $@
 
 # The published figures (collisions per 1000 miles on l5kit, as the issues quote them: Urban Driver's paper for its
@@ -187,12 +190,6 @@ out/dagger/bcssn-no-dagger/best.safetensors: $(DAGGER)/round_1/best.safetensors
 
 CHECKPOINT.bcssn-dagger := $(DAGGER)/round_1/best.safetensors
 CHECKPOINT.bcssn-no-dagger := out/dagger/bcssn-no-dagger/best.safetensors
-.SECONDEXPANSION:
-out/eval/bcssn-dagger.json out/eval/bcssn-no-dagger.json: out/eval/%.json: $$(CHECKPOINT.$$*)
-	$(EVAL) --planner network --checkpoint $< --json $@
-
-out/lane_keeping/bcssn-dagger.json out/lane_keeping/bcssn-no-dagger.json: out/lane_keeping/%.json: $$(CHECKPOINT.$$*)
-	OMP_NUM_THREADS=1 $(LANE_KEEPING) --planner network --checkpoint $< --json $@
 
 DAGGER_ROWS := bcssn bcssn-no-dagger bcssn-dagger
 DAGGER_NOTE := Ours, on the bcssn-sim mock world, evaluated as Table 1 (at least $(TABLE_MILES) miles from held-out seed 0). \

@@ -39,6 +39,10 @@ ROWS = {
 }
 
 
+def _flag(command: list[str], flag: str) -> str:
+    return command[command.index(flag) + 1]
+
+
 def _dry_run(target: str) -> list[list[str]]:
     # -B: every rule as if nothing were made yet (out/ may hold files from an earlier run)
     done = subprocess.run(["make", "-n", "-B", target], cwd=REPO_ROOT, capture_output=True, text=True, timeout=60)
@@ -49,11 +53,11 @@ def _dry_run(target: str) -> list[list[str]]:
 @pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
 def test_make_table_evaluates_and_probes_every_row_of_table_1():
     commands = _dry_run("results/table1.md")
-    evals = {c[c.index("--label") + 1]: c for c in commands if "eval" in c}
+    evals = {_flag(c, "--label"): c for c in commands if "eval" in c}
     assert set(evals) == set(ROWS)
     for label, planner in ROWS.items():
         command = evals[label]
-        assert command[command.index("--miles") + 1] == "100" and "--seed" in command, command
+        assert _flag(command, "--miles") == "100" and "--seed" in command, command
         flags = command[command.index("--planner") : command.index("--json")]
         assert flags == planner, (label, flags)
     probes = [c for c in commands if "lane-keeping" in c]
@@ -67,9 +71,7 @@ def test_make_table_evaluates_and_probes_every_row_of_table_1():
 @pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
 def test_make_table_trains_every_network_with_the_same_command_and_budget():
     trainings = [c for c in _dry_run("results/table1.md") if "train" in c]
-    models = sorted(
-        c[c.index("--model") + 1] + (f":{c[c.index('--regime') + 1]}" if "--regime" in c else "") for c in trainings
-    )
+    models = sorted(_flag(c, "--model") + (f":{_flag(c, '--regime')}" if "--regime" in c else "") for c in trainings)
     assert models == sorted(
         [
             "bcssn",
@@ -83,11 +85,7 @@ def test_make_table_trains_every_network_with_the_same_command_and_budget():
 
     shared = {tuple(c[: c.index("--model")]) for c in trainings}  # data, epochs, loss weights, budget
     assert len(shared) == 1, shared
-    assert all(c[c.index("--max-minutes") + 1] == "20" for c in trainings)
-
-
-def _flag(command: list[str], flag: str) -> str:
-    return command[command.index(flag) + 1]
+    assert all(_flag(c, "--max-minutes") == "20" for c in trainings)
 
 
 @pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
