@@ -156,6 +156,7 @@ class Server:
         self._refusal_log = _RefusalLog()
         self._events: queue.Queue[_Event] = queue.Queue()
         self._stop = threading.Event()
+        self._stop_asked = False  # set by request_stop: a plain flag, so that a signal handler takes no lock
         self._session: zenoh.Session | None = None
         self._outbox: Outbox | None = None  # replies and puts leave through it, off the loop thread
         self._entities: list[Any] = []
@@ -224,12 +225,18 @@ class Server:
             self.recorder.close()
 
     def wait(self) -> None:
-        while not self._stop.wait(0.2):
+        """Until the loop stops or a stop is asked (``request_stop``, read at least every 0.2 s)."""
+        while not (self._stop_asked or self._stop.wait(0.2)):
             pass
 
     def request_stop(self) -> None:
-        """Safe from a signal handler: the loop notices and ``wait()`` returns."""
-        self._stop.set()
+        """Safe from a signal handler: ``wait()`` returns, and leaving the ``with`` block stops the loop.
+
+        It sets a flag and takes no lock. ``Event.set`` would take the Event's lock, which the thread that the
+        handler interrupts may hold inside ``Event.wait``: the handler then waits for its own thread, forever (a
+        server that outlived its SIGINT, seen under load).
+        """
+        self._stop_asked = True
 
     def __enter__(self) -> "Server":
         return self.start()

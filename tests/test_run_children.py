@@ -4,6 +4,7 @@ good. Processes are found by a marker in their environment (child_processes)."""
 
 import signal
 import subprocess
+import threading
 import time
 
 import pytest
@@ -11,7 +12,10 @@ from child_processes import marked_env, processes_with, read_line_containing, wa
 
 from model.evaluation.result import EvalResult
 from model.evaluation.table import format_table
+from model.planners.registry import make_planner
 from server.closed_loop import cli_command
+from server.server import Server
+from server.settings import ServerSettings
 
 
 @pytest.mark.timeout(180)
@@ -36,6 +40,25 @@ def test_an_eval_stopped_mid_run_leaves_no_server_or_world_behind(stop):
     finally:
         for pid, _ in processes_with(marker):
             subprocess.run(["kill", "-9", str(pid)], check=False)
+
+
+@pytest.mark.timeout(60)
+def test_a_stop_asked_from_a_signal_handler_takes_no_lock_that_the_interrupted_wait_may_hold():
+    """Found in CI (the test above, both signals, on a loaded machine): the server lived on after its SIGINT.
+    py-spy showed its main thread in ``request_stop -> Event.set``, waiting for the Event's lock, called from the
+    signal handler that had interrupted ``Event.wait`` in ``Server.wait`` while that same thread held the lock.
+    That is the interleaving here: the lock is held (by this thread, as the interrupted wait held it) while the
+    stop is asked; a request that waits for the lock never returns."""
+    server = Server(ServerSettings(planner="constant-velocity"), make_planner("constant-velocity"))
+    asker = threading.Thread(target=server.request_stop, daemon=True)
+    waiter = threading.Thread(target=server.wait, daemon=True)
+    with server._stop._cond:  # threading.Event's lock, which Event.wait holds between its waits
+        asker.start()
+        asker.join(timeout=10)
+        assert not asker.is_alive(), "request_stop waited for the lock that the interrupted thread holds"
+    waiter.start()
+    waiter.join(timeout=10)
+    assert not waiter.is_alive(), "wait() did not return after the stop was asked"
 
 
 @pytest.mark.timeout(240)
