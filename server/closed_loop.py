@@ -27,6 +27,7 @@ from bridge.endpoints import free_port
 from model.evaluation.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
 from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
+from model.evaluation.files import file_sha256
 from model.evaluation.result import Batching, EvalResult, ProgressiveResult, ResumeError, RunSettings
 from model.evaluation.table import format_table
 from model.planners.base import PLANNER_DEVICE_ENV, PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
@@ -239,9 +240,11 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         server_env = _child_env(**config.planner_env())
         with serving(server_command(args, endpoint, stats_path, reference_planner), server_env) as ready:
             planner = ready_line_planner(ready)  # the server's name for it (e.g. "bcssn+safety")
+            # hashed once the server has loaded it: a missing file is the server's error, said in its own words
+            weights = file_sha256(args.checkpoint) if args.checkpoint and args.checkpoint.is_file() else None
             if earlier is not None:
                 try:
-                    earlier.check_same_planner(planner, checkpoint)
+                    earlier.check_same_planner(planner, checkpoint, weights)
                 except ResumeError as exc:
                     print(f"bcssn-sim: {exc}", file=sys.stderr)
                     return 2
@@ -251,7 +254,13 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
                 else ProgressiveResult(
                     json_path,
                     lambda episodes: EvalResult.build(
-                        planner, run, episodes, label=label, checkpoint=checkpoint, resumed_at=resumed_at
+                        planner,
+                        run,
+                        episodes,
+                        label=label,
+                        checkpoint=checkpoint,
+                        checkpoint_sha256=weights,
+                        resumed_at=resumed_at,
                     ),
                     finished=finished,
                 )
@@ -265,6 +274,7 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         outcome.episodes,
         label=label,
         checkpoint=checkpoint,
+        checkpoint_sha256=weights,
         missing_episodes=outcome.missing,
         episodes_beyond_target=outcome.beyond_target,
         resumed_at=resumed_at,

@@ -2,14 +2,19 @@
 held are kept, the rest are run, and the result is what one uninterrupted run gives; a result of another
 run, or a target that would drop episodes, is refused in one line."""
 
+import hashlib
 import json
+import shutil
 from pathlib import Path
 
 import pytest
+import torch
 
 from bcssn_sim.cli import main
 from model.evaluation.dispatch import Dispatcher, EpisodeTarget
 from model.evaluation.result import EvalResult
+from model.networks import create_network
+from model.networks.checkpoint import save_checkpoint
 
 RUN = ["eval", "--planner", "expert", "--scenario", "lead_brake", "--no-record", "--ego-model", "kinematic"]
 
@@ -94,3 +99,32 @@ def test_the_dispatcher_refuses_finished_episodes_that_are_not_a_prefix() -> Non
     gap.append(gap[0].model_copy(update={"episode_id": 2}))
     with pytest.raises(ValueError, match="ids 0 .. K-1"):
         Dispatcher([], [], EpisodeTarget(episodes=3), finished=gap)
+
+
+@pytest.mark.timeout(400)
+def test_a_resumed_run_needs_the_same_weights_not_the_same_path(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """Found on the way: a result named its checkpoint by path alone, so a retrained checkpoint at the same
+    path (`make` writes every row's to out/train/ROW/) would have gone on from another network's episodes."""
+    weights, moved, result = tmp_path / "a.safetensors", tmp_path / "moved" / "a.safetensors", tmp_path / "r.json"
+    torch.manual_seed(0)
+    save_checkpoint(weights, create_network("vectorized"), "vectorized", {})
+    moved.parent.mkdir()
+    shutil.copy(weights, moved)
+    shutil.copy(weights.with_suffix(".json"), moved.with_suffix(".json"))
+    network = ["--planner", "network", "--worlds", "1"]
+    assert _eval(*network, "--checkpoint", str(weights), "--episodes", "1", "--json", str(result)) == 0
+    assert EvalResult.read(result).checkpoint_sha256 == hashlib.sha256(weights.read_bytes()).hexdigest()
+
+    torch.manual_seed(1)  # retrained, in the same place
+    save_checkpoint(weights, create_network("vectorized"), "vectorized", {})
+    before = result.read_text()
+    capfd.readouterr()
+    assert _eval(*network, "--checkpoint", str(weights), "--episodes", "2", "--resume", str(result)) == 2
+    assert f"cannot resume: checkpoint '{weights}' is other weights" in capfd.readouterr().err
+    assert result.read_text() == before
+
+    assert _eval(*network, "--checkpoint", str(moved), "--episodes", "2", "--resume", str(result)) == 0
+    resumed = EvalResult.read(result)
+    assert resumed.complete and resumed.resumed_at == [1] and len(resumed.episodes) == 2

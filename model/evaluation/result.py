@@ -93,6 +93,11 @@ class EvalResult(BaseModel):
     planner: str
     label: str | None = Field(None, description="row name in a report (default: the planner)")
     checkpoint: str | None = None
+    checkpoint_sha256: str | None = Field(
+        None,
+        description="SHA-256 of the checkpoint file the server planned with: what --resume compares, so that "
+        "a result goes on with the same weights wherever they lie, and not with other weights at the same path",
+    )
     run: RunSettings
     episodes: list[EpisodeOutcome]
     rerun_episodes: list[int] = Field(
@@ -191,12 +196,21 @@ class EvalResult(BaseModel):
                 + ", ".join(f"{f} {getattr(run, f)!r} (the result has {getattr(self.run, f)!r})" for f in differ)
             )
 
-    def check_same_planner(self, planner: str, checkpoint: str | None) -> None:
-        """Raise ResumeError unless ``planner`` (its server's name) with ``checkpoint`` made this result."""
-        if planner != self.planner or checkpoint != self.checkpoint:
+    def check_same_planner(self, planner: str, checkpoint: str | None, checkpoint_sha256: str | None) -> None:
+        """Raise ResumeError unless ``planner`` (its server's name) with the same checkpoint made this result:
+        the same bytes where the result names them, else (a result from before it did) the same path."""
+        if planner != self.planner:
+            raise ResumeError(f"cannot resume: planner {planner!r}; the result is of {self.planner!r}")
+        if self.checkpoint_sha256 is not None:
+            if checkpoint_sha256 != self.checkpoint_sha256:
+                raise ResumeError(
+                    f"cannot resume: checkpoint {checkpoint!r} is other weights (sha256 {checkpoint_sha256}) than "
+                    f"the result's {self.checkpoint!r} (sha256 {self.checkpoint_sha256})"
+                )
+        elif checkpoint != self.checkpoint:
             raise ResumeError(
-                f"cannot resume: planner {planner!r} with checkpoint {checkpoint!r}; the result is of "
-                f"{self.planner!r} with {self.checkpoint!r}"
+                f"cannot resume: checkpoint {checkpoint!r}; the result is of {self.checkpoint!r} (it names no "
+                "sha256, so only the same path is taken for the same weights)"
             )
 
     def write(self, path: Path) -> None:
