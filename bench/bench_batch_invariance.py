@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from bridge.convert import road_map_from_message
-from model.evaluation.files import write_atomic
+from model.files import atomic_write
 from model.planners.base import planning_input
 from model.planners.learned import NetworkPlanner
 from world.loop import LOCAL_WORLD_ID
@@ -58,7 +58,7 @@ def main() -> int:
                 f"(m or rad), {rows[-1]['identical_plans']}/{len(inputs)} plans bit-identical"
             )
     if args.json:
-        write_atomic(args.json, json.dumps({"benchmark": "batch_invariance", "rows": rows}, indent=2) + "\n")
+        atomic_write(args.json, json.dumps({"benchmark": "batch_invariance", "rows": rows}, indent=2) + "\n")
     return 0
 
 

@@ -20,7 +20,7 @@ import numpy as np
 
 import dynamics.controller as current
 from dynamics import Environment, VehicleParams, VehicleState
-from model.evaluation.files import write_atomic
+from model.files import atomic_write
 
 
 def plans(count: int) -> list[np.ndarray]:
@@ -88,7 +88,7 @@ def main() -> int:
         report["lookahead_differs"] = {"count": sum(g > 0 for g in gaps), "of": len(gaps), "max_m": max(gaps)}
         print(f"look-ahead points that differ: {report['lookahead_differs']}")
     if args.json:
-        write_atomic(args.json, json.dumps(report, indent=2) + "\n")
+        atomic_write(args.json, json.dumps(report, indent=2) + "\n")
     return 0
 
 

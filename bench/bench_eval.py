@@ -43,7 +43,7 @@ import numpy as np
 
 from bridge.session import SharedSession
 from model.evaluation.episodes import METRES_PER_MILE
-from model.evaluation.files import write_atomic
+from model.files import atomic_write
 
 PLANNERS = ("constant-velocity", "expert", "bcssn")
 
@@ -292,7 +292,7 @@ def main() -> int:
         if before:
             report["baseline"][planner] = before
     if args.json:
-        write_atomic(args.json, json.dumps(report, indent=2) + "\n")
+        atomic_write(args.json, json.dumps(report, indent=2) + "\n")
     return 0
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from model.files import atomic_write
 from model.networks import load_checkpoint, prepare_for_inference
 from model.planners.learned import cached_onnx_export, default_checkpoint_path
 from model.planners.onnx import Forward, onnx_forward
@@ -59,8 +60,6 @@ def main() -> int:
                 f"(whole batch / this = {whole / ms:.2f}x; median of {args.repeats}, {args.threads} thread(s))"
             )
     if args.json:
-        from model.data.files import atomic_write
-
         record = {"network": info.network, "threads": args.threads, "repeats": args.repeats, "rows": rows}
         atomic_write(args.json, (json.dumps(record, indent=2) + "\n").encode())
     return 0

@@ -95,7 +95,7 @@ def main() -> int:
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
 
-    from model.data.files import atomic_write
+    from model.files import atomic_write
     from model.networks import load_checkpoint
     from model.planners.learned import NetworkPlanner, default_checkpoint_path
     from model.planners.registry import make_planner

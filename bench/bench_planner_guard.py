@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from model.files import atomic_write
 from model.planners.base import PlanningInput
 from model.planners.constant_velocity import ConstantVelocityPlanner
 from model.scene import EMPTY_MAP, SceneFrame
@@ -59,8 +60,6 @@ def main() -> int:
             f"{row['added_p50_us']:.1f} us at p50 ({args.calls} calls each)"
         )
     if args.json:
-        from model.data.files import atomic_write
-
         atomic_write(args.json, (json.dumps({"calls": args.calls, **figures}, indent=2) + "\n").encode())
     return 0
 

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from model.files import atomic_write
 from model.planners.base import Planner, PlanningInput
 from model.planners.registry import make_planner
 from model.planners.safety import SafetyLayer
@@ -121,8 +122,6 @@ def main() -> int:
             f"x{row['ratio_mean']:.2f}"
         )
     if args.json:
-        from model.data.files import atomic_write
-
         record = {"planner": layer.name, "episodes": args.episodes, "states": len(inputs), "replaced": replaced}
         atomic_write(args.json, (json.dumps({**record, **figures}, indent=2) + "\n").encode())
     return 0

@@ -133,9 +133,9 @@ def main() -> int:
         ratio = f"; {counted['baseline'] / counted['now']:.2f}x" if "baseline" in counted else ""
         print(f"instructions per step (callgrind, the whole loop): {line}{ratio}")
     if args.json:
-        from model.evaluation.files import write_atomic
+        from model.files import atomic_write
 
-        write_atomic(args.json, json.dumps(report, indent=2) + "\n")
+        atomic_write(args.json, json.dumps(report, indent=2) + "\n")
     print(f"outcomes: {'bit-identical across rounds and trees' if identical else 'DIFFER between rounds or trees'}")
     return 0 if identical else 1
 

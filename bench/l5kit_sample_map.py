@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from model.data.dataset_dir import META_FILE, MOCK_WORLD_TO_ECEF, SEMANTIC_MAP_FILE, ZARR_NAME
-from model.data.files import atomic_write
 from model.data.l5kit_zarr import L5kitZarr
 from model.data.semantic_map import fragment_from_road_map
+from model.files import atomic_write
 from model.scene import RoadMap
 
 LANE_WIDTH_M = 3.5

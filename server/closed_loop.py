@@ -27,9 +27,9 @@ from bridge.endpoints import free_port
 from model.evaluation.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
 from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
-from model.evaluation.files import file_sha256
 from model.evaluation.result import Batching, EvalResult, ProgressiveResult, ResumeError, RunSettings
 from model.evaluation.table import format_table
+from model.files import CheckpointDigests
 from model.planners.base import PLANNER_DEVICE_ENV, PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
 from server.children import tied
 from server.settings import is_ready_line, ready_line_planner
@@ -241,10 +241,10 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         with serving(server_command(args, endpoint, stats_path, reference_planner), server_env) as ready:
             planner = ready_line_planner(ready)  # the server's name for it (e.g. "bcssn+safety")
             # hashed once the server has loaded it: a missing file is the server's error, said in its own words
-            weights = file_sha256(args.checkpoint) if args.checkpoint and args.checkpoint.is_file() else None
+            digests = CheckpointDigests.of(args.checkpoint)
             if earlier is not None:
                 try:
-                    earlier.check_same_planner(planner, checkpoint, weights)
+                    earlier.check_same_planner(planner, checkpoint, digests)
                 except ResumeError as exc:
                     print(f"bcssn-sim: {exc}", file=sys.stderr)
                     return 2
@@ -259,7 +259,8 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
                         episodes,
                         label=label,
                         checkpoint=checkpoint,
-                        checkpoint_sha256=weights,
+                        checkpoint_sha256=digests.weights,
+                        checkpoint_config_sha256=digests.config,
                         resumed_at=resumed_at,
                     ),
                     finished=finished,
@@ -274,7 +275,8 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         outcome.episodes,
         label=label,
         checkpoint=checkpoint,
-        checkpoint_sha256=weights,
+        checkpoint_sha256=digests.weights,
+        checkpoint_config_sha256=digests.config,
         missing_episodes=outcome.missing,
         episodes_beyond_target=outcome.beyond_target,
         resumed_at=resumed_at,

@@ -128,3 +128,27 @@ def test_a_resumed_run_needs_the_same_weights_not_the_same_path(
     assert _eval(*network, "--checkpoint", str(moved), "--episodes", "2", "--resume", str(result)) == 0
     resumed = EvalResult.read(result)
     assert resumed.complete and resumed.resumed_at == [1] and len(resumed.episodes) == 2
+
+
+@pytest.mark.timeout(400)
+def test_a_resumed_run_needs_the_same_config_beside_the_weights(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """Found on the way: the weights' digest alone let a run go on after the JSON beside them changed (the
+    raster geometry a network reads is in it, not in the weights)."""
+    weights, result = tmp_path / "a.safetensors", tmp_path / "r.json"
+    torch.manual_seed(0)
+    save_checkpoint(weights, create_network("vectorized"), "vectorized", {})
+    network = ["--planner", "network", "--worlds", "1", "--checkpoint", str(weights)]
+    assert _eval(*network, "--episodes", "1", "--json", str(result)) == 0
+    config = weights.with_suffix(".json")
+    assert EvalResult.read(result).checkpoint_config_sha256 == hashlib.sha256(config.read_bytes()).hexdigest()
+
+    document = json.loads(config.read_text())
+    document["input"]["pixel_size_m"] = 0.25  # the same weights, read at another scale
+    config.write_text(json.dumps(document, indent=2))
+    before = result.read_text()
+    capfd.readouterr()
+    assert _eval(*network, "--episodes", "2", "--resume", str(result)) == 2
+    assert f"cannot resume: checkpoint '{weights}' has another config beside its weights" in capfd.readouterr().err
+    assert result.read_text() == before

@@ -10,7 +10,7 @@ import torch.multiprocessing as mp
 from torch.utils.data import Dataset
 
 from bridge.endpoints import free_port
-from model.data.files import atomic_write
+from model.files import atomic_write
 from model.networks import create_model, create_network
 from model.networks.checkpoint import load_checkpoint, read_checkpoint_info, save_checkpoint
 from model.training.checkpoint import load_state

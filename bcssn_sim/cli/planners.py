@@ -5,6 +5,7 @@ import argparse
 import json
 from pathlib import Path
 
+from model.files import atomic_write
 from model.planners.base import PLANNER_API_VERSION
 from model.planners.registry import BUILTINS, ENTRY_POINT_GROUP, PlannerEntry, make_planner, plugin_entries
 
@@ -30,8 +31,6 @@ def run(args: argparse.Namespace) -> int:
             + (f"  [{row['note']}]" if row["note"] else "")
         )
     if args.json is not None:
-        from model.data.files import atomic_write
-
         atomic_write(args.json, (json.dumps(rows, indent=2) + "\n").encode())
     return 0
 

@@ -20,10 +20,10 @@ from types import TracebackType
 
 import numpy as np
 
-from model.data.files import atomic_write
 from model.data.l5kit_zarr import DatasetError, L5kitZarr
 from model.data.semantic_map import SemanticMapError, fragment_from_road_map, read_semantic_map, world_to_ecef_at
 from model.data.writer import ZarrEpisodeWriter
+from model.files import atomic_write
 from model.scene import EMPTY_MAP, RoadMap, SceneFrame
 
 META_FILE = "meta.json"

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, Field
 
-from model.evaluation.files import write_atomic
+from model.files import atomic_write
 
 
 class LaneKeepingResponse(BaseModel):
@@ -22,7 +22,7 @@ class LaneKeepingResponse(BaseModel):
     samples: int = Field(ge=0)
 
     def write(self, path: Path) -> None:
-        write_atomic(path, self.model_dump_json(indent=2) + "\n")
+        atomic_write(path, self.model_dump_json(indent=2) + "\n")
 
     @classmethod
     def read(cls, path: Path) -> "LaneKeepingResponse":

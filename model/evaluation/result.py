@@ -12,8 +12,8 @@ from pydantic import BaseModel, Field
 
 from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics, EpisodeOutcome
-from model.evaluation.files import write_atomic
 from model.evaluation.intervals import RatePer1000Miles
+from model.files import CheckpointDigests, atomic_write
 from unity_protocol.messages import CollisionType
 
 RESULT_FORMAT: Final = "bcssn-sim-eval/1"
@@ -97,6 +97,11 @@ class EvalResult(BaseModel):
         None,
         description="SHA-256 of the checkpoint file the server planned with: what --resume compares, so that "
         "a result goes on with the same weights wherever they lie, and not with other weights at the same path",
+    )
+    checkpoint_config_sha256: str | None = Field(
+        None,
+        description="SHA-256 of the JSON config beside those weights (the network's settings and its raster "
+        "geometry, which the weights alone do not fix): --resume compares it too",
     )
     run: RunSettings
     episodes: list[EpisodeOutcome]
@@ -196,15 +201,16 @@ class EvalResult(BaseModel):
                 + ", ".join(f"{f} {getattr(run, f)!r} (the result has {getattr(self.run, f)!r})" for f in differ)
             )
 
-    def check_same_planner(self, planner: str, checkpoint: str | None, checkpoint_sha256: str | None) -> None:
+    def check_same_planner(self, planner: str, checkpoint: str | None, digests: CheckpointDigests) -> None:
         """Raise ResumeError unless ``planner`` (its server's name) with the same checkpoint made this result:
-        the same bytes where the result names them, else (a result from before it did) the same path."""
+        the same bytes (weights, and config where the result names its digest) where the result names them,
+        else (a result from before it did) the same path."""
         if planner != self.planner:
             raise ResumeError(f"cannot resume: planner {planner!r}; the result is of {self.planner!r}")
         if self.checkpoint_sha256 is not None:
-            if checkpoint_sha256 != self.checkpoint_sha256:
+            if digests.weights != self.checkpoint_sha256:
                 raise ResumeError(
-                    f"cannot resume: checkpoint {checkpoint!r} is other weights (sha256 {checkpoint_sha256}) than "
+                    f"cannot resume: checkpoint {checkpoint!r} is other weights (sha256 {digests.weights}) than "
                     f"the result's {self.checkpoint!r} (sha256 {self.checkpoint_sha256})"
                 )
         elif checkpoint != self.checkpoint:
@@ -212,9 +218,14 @@ class EvalResult(BaseModel):
                 f"cannot resume: checkpoint {checkpoint!r}; the result is of {self.checkpoint!r} (it names no "
                 "sha256, so only the same path is taken for the same weights)"
             )
+        if self.checkpoint_config_sha256 is not None and digests.config != self.checkpoint_config_sha256:
+            raise ResumeError(
+                f"cannot resume: checkpoint {checkpoint!r} has another config beside its weights (sha256 "
+                f"{digests.config}) than the result's (sha256 {self.checkpoint_config_sha256})"
+            )
 
     def write(self, path: Path) -> None:
-        write_atomic(path, self.model_dump_json(indent=2) + "\n")
+        atomic_write(path, self.model_dump_json(indent=2) + "\n")
 
     @classmethod
     def read(cls, path: Path) -> "EvalResult":

@@ -4,10 +4,10 @@ marked: a difference inside overlapping intervals is not a ranking."""
 
 from pydantic import BaseModel
 
-from model.evaluation.files import write_atomic
 from model.evaluation.intervals import RatePer1000Miles
 from model.evaluation.lane_keeping import LaneKeepingResponse
 from model.evaluation.result import CollisionRates, EvalResult
+from model.files import atomic_write
 
 COLUMNS = ("front", "side", "rear", "total")
 
@@ -98,8 +98,8 @@ class Table(BaseModel):
     def write(self, path_without_suffix) -> str:
         """Writes PATH.md and PATH.json; returns the markdown."""
         text = markdown(self)
-        write_atomic(path_without_suffix.with_suffix(".md"), text)
-        write_atomic(path_without_suffix.with_suffix(".json"), self.model_dump_json(indent=2) + "\n")
+        atomic_write(path_without_suffix.with_suffix(".md"), text)
+        atomic_write(path_without_suffix.with_suffix(".json"), self.model_dump_json(indent=2) + "\n")
         return text
 
 

@@ -15,7 +15,7 @@ from safetensors.torch import load as load_safetensors
 from safetensors.torch import save as save_safetensors
 from torch import nn
 
-from model.data.files import atomic_write
+from model.files import atomic_write, checkpoint_config_path
 from model.networks.registry import NetworkConfig, create_network
 from model.raster import CHANNEL_NAMES, DEFAULT_CONFIG
 from unity_protocol.messages import TRAJECTORY_DT_S, TRAJECTORY_STEPS
@@ -39,10 +39,6 @@ OUTPUT_SPEC: dict[str, Any] = {
     "frame": "ego at t=0 (x forward, y left, yaw counter-clockwise)",
     "times_s": [round(TRAJECTORY_DT_S * (i + 1), 3) for i in range(TRAJECTORY_STEPS)],
 }
-
-
-def config_path(weights_path: Path) -> Path:
-    return weights_path.with_suffix(".json")
 
 
 @dataclass(frozen=True)
@@ -76,16 +72,16 @@ def save_checkpoint(path: Path, model: nn.Module, network: str, metadata: Mappin
         "torch_version": torch.__version__,
         **metadata,
     }
-    atomic_write(config_path(path), json.dumps(document, indent=2).encode())
+    atomic_write(checkpoint_config_path(path), json.dumps(document, indent=2).encode())
 
 
 def read_checkpoint_info(path: Path) -> CheckpointInfo:
     """The JSON beside the weights at ``path``; FileNotFoundError names both files when either is missing."""
-    if not path.is_file() or not config_path(path).is_file():
-        raise FileNotFoundError(f"checkpoint {path} (and its {config_path(path).name}) not found")
-    document = json.loads(config_path(path).read_text())
+    if not path.is_file() or not checkpoint_config_path(path).is_file():
+        raise FileNotFoundError(f"checkpoint {path} (and its {checkpoint_config_path(path).name}) not found")
+    document = json.loads(checkpoint_config_path(path).read_text())
     if document.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{config_path(path)}: not a {CHECKPOINT_FORMAT} checkpoint config")
+        raise ValueError(f"{checkpoint_config_path(path)}: not a {CHECKPOINT_FORMAT} checkpoint config")
     reserved = {"format", "network", "network_config"}
     return CheckpointInfo(
         network=document["network"],

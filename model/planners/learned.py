@@ -51,15 +51,15 @@ class NetworkPlanner:
     def __init__(
         self, checkpoint: Path | str | None = None, device: str | None = None, backend: Backend | None = None
     ) -> None:
+        from model.files import checkpoint_config_path
         from model.networks import load_checkpoint, prepare_for_inference
-        from model.networks.checkpoint import config_path
 
         device = available_device(device or planner_device())
         backend = backend or ("onnxruntime" if device == "cpu" else "torch")
         path = Path(checkpoint) if checkpoint is not None else default_checkpoint_path()
-        if not path.is_file() or not config_path(path).is_file():
+        if not path.is_file() or not checkpoint_config_path(path).is_file():
             raise FileNotFoundError(
-                f"no checkpoint at {path} (+ {config_path(path).name}); train one with `{TRAIN_COMMAND}` "
+                f"no checkpoint at {path} (+ {checkpoint_config_path(path).name}); train one with `{TRAIN_COMMAND}` "
                 f"and copy DIR/best.safetensors and DIR/best.json there, or pass a checkpoint path"
             )
         if backend == "onnxruntime" and device != "cpu":
@@ -150,10 +150,10 @@ def onnx_cache_path(checkpoint: Path) -> Path:
 
     import torch
 
-    from model.networks.checkpoint import config_path
+    from model.files import checkpoint_config_path
 
     digest = hashlib.sha256(torch.__version__.encode())
-    for part in (checkpoint, config_path(checkpoint)):
+    for part in (checkpoint, checkpoint_config_path(checkpoint)):
         digest.update(part.read_bytes())
     root = Path(os.environ.get("BCSSN_CACHE_DIR", Path.home() / ".cache" / "bcssn-sim"))
     return root / "onnx" / f"{digest.hexdigest()[:32]}.onnx"

@@ -37,15 +37,16 @@ class MLPlannerCheckpointError(ValueError):
 
 def ml_planner(checkpoint: Path | None) -> Planner:
     """The ML Planner from ``checkpoint`` (a ``vectorized`` network trained with ``bc-perturb``)."""
-    from model.networks.checkpoint import config_path, read_checkpoint_info
+    from model.files import checkpoint_config_path
+    from model.networks.checkpoint import read_checkpoint_info
     from model.planners.learned import NetworkPlanner
 
     if checkpoint is None:
         raise MLPlannerCheckpointError(
             f"planner {ML_PLANNER_NAME!r} needs --checkpoint: no ML Planner is shipped; train one: `{TRAIN_COMMAND}`"
         )
-    if not config_path(checkpoint).is_file():
-        raise FileNotFoundError(f"no checkpoint config {config_path(checkpoint)} beside {checkpoint}")
+    if not checkpoint_config_path(checkpoint).is_file():
+        raise FileNotFoundError(f"no checkpoint config {checkpoint_config_path(checkpoint)} beside {checkpoint}")
     info = read_checkpoint_info(checkpoint)
     regime = info.metadata.get("training", {}).get("regime")
     if info.network != ML_PLANNER_NETWORK or regime != ML_PLANNER_REGIME:

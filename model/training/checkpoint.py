@@ -10,7 +10,7 @@ from typing import Any
 
 import torch
 
-from model.data.files import atomic_write
+from model.files import atomic_write
 
 
 def save_state(path: Path, state: Mapping[str, Any]) -> None:

@@ -19,6 +19,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from model.files import atomic_write
 from model.training.config import TrainConfig
 
 STATE_FILE = "dagger.json"
@@ -111,6 +112,4 @@ def _load_state(out: Path, network: str, train_data: list[Path]) -> DaggerState:
 
 
 def _save_state(out: Path, state: DaggerState) -> None:
-    from model.data.files import atomic_write  # model.data draws rasters (cv2): not for `train --help`
-
     atomic_write(out / STATE_FILE, state.model_dump_json(indent=2).encode())

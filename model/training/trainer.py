@@ -23,7 +23,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 from tqdm import tqdm
 
-from model.data.files import atomic_write
+from model.files import atomic_write
 from model.networks import create_model
 from model.networks.checkpoint import save_checkpoint, unwrap
 from model.training.checkpoint import load_state, save_state
