@@ -2,12 +2,16 @@
 arrived together, so a batch-dependent plan would make closed-loop outcomes depend on the number of
 worlds. Plans of real suite inputs (first frames of episodes 0..N-1), one at a time against in batches
 of 2, 4, 8 and 16, for each backend; prints the largest difference and how many plans are bit-identical.
+With ``--threads 1,2`` it also compares ONNX Runtime's plans with each intra-op thread count against the first
+(batches of 1 and 4): whether a run that changed ``--planner-threads`` midway could have changed an outcome.
 
     BCSSN_PLANNER_THREADS=1 python bench/bench_batch_invariance.py --json out/bench_batch_invariance.json
+    python bench/bench_batch_invariance.py --checkpoint CKPT --threads 1,2
 """
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -15,7 +19,7 @@ import numpy as np
 
 from bridge.convert import road_map_from_message
 from model.files import atomic_write
-from model.planners.base import planning_input
+from model.planners.base import PLANNER_THREADS_ENV, planning_input
 from model.planners.learned import NetworkPlanner
 from world.loop import LOCAL_WORLD_ID
 from world.scenarios import episode_spec
@@ -30,33 +34,68 @@ def suite_inputs(planner: NetworkPlanner, count: int) -> list:
     return inputs
 
 
+def _difference_row(kind: str, batch: int, plans: np.ndarray, reference: np.ndarray, **fields: object) -> dict:
+    difference = np.abs(plans - reference)
+    identical = int((difference.max(axis=(1, 2)) == 0).sum())
+    print(
+        f"{kind} batch {batch:>2}: max |difference| {difference.max():.3e} (m or rad), "
+        f"{identical}/{len(plans)} plans bit-identical"
+    )
+    return {
+        **fields,
+        "batch": batch,
+        "max_abs_difference": float(difference.max()),
+        "identical_plans": identical,
+        "plans": len(plans),
+    }
+
+
+def _in_batches(planner: NetworkPlanner, inputs: list, batch: int) -> np.ndarray:
+    return np.concatenate([planner.plan(inputs[k : k + batch]) for k in range(0, len(inputs), batch)])
+
+
+def thread_rows(checkpoint: Path | None, inputs: list, threads: list[int]) -> list[dict]:
+    """ONNX Runtime's plans with each thread count against those with ``threads[0]``, batch by batch."""
+    plans: dict[int, dict[int, np.ndarray]] = {}
+    for count in threads:
+        os.environ[PLANNER_THREADS_ENV] = str(count)  # read when the session is made
+        planner = NetworkPlanner(checkpoint, backend="onnxruntime")
+        plans[count] = {batch: _in_batches(planner, inputs, batch) for batch in (1, 4)}
+    return [
+        _difference_row(
+            f"onnxruntime {count} threads against {threads[0]},",
+            batch,
+            got,
+            plans[threads[0]][batch],
+            backend="onnxruntime",
+            threads=count,
+            against_threads=threads[0],
+        )
+        for count in threads[1:]
+        for batch, got in plans[count].items()
+    ]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", type=Path, default=None, help="default: the shipped BCSSN")
     parser.add_argument("--inputs", type=int, default=16)
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--threads", help="e.g. 1,2: also compare ONNX Runtime's plans across these thread counts")
     args = parser.parse_args()
     rows, inputs = [], None
     for backend in ("onnxruntime", "torch"):
         planner = NetworkPlanner(args.checkpoint, backend=backend)
         inputs = inputs or suite_inputs(planner, args.inputs)
-        single = np.concatenate([planner.plan([x]) for x in inputs])
+        single = _in_batches(planner, inputs, 1)
         for batch in (2, 4, 8, 16):
-            batched = np.concatenate([planner.plan(inputs[k : k + batch]) for k in range(0, len(inputs), batch)])
-            difference = np.abs(batched - single)
             rows.append(
-                {
-                    "backend": backend,
-                    "batch": batch,
-                    "max_abs_difference": float(difference.max()),
-                    "identical_plans": int((difference.max(axis=(1, 2)) == 0).sum()),
-                    "plans": len(inputs),
-                }
+                _difference_row(
+                    f"{backend:>11} against 1,", batch, _in_batches(planner, inputs, batch), single, backend=backend
+                )
             )
-            print(
-                f"{backend:>11} batch {batch:>2} against 1: max |difference| {difference.max():.3e} "
-                f"(m or rad), {rows[-1]['identical_plans']}/{len(inputs)} plans bit-identical"
-            )
+    if args.threads:
+        rows += thread_rows(args.checkpoint, inputs, [int(n) for n in args.threads.split(",")])
     if args.json:
         atomic_write(args.json, json.dumps({"benchmark": "batch_invariance", "rows": rows}, indent=2) + "\n")
     return 0
