@@ -280,7 +280,9 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
         missing_episodes=outcome.missing,
         episodes_beyond_target=outcome.beyond_target,
         resumed_at=resumed_at,
-        **_figures_of_every_part(earlier, stats, reference_planner, outcome.rerun, wall_s),
+        **_figures_of_every_part(
+            earlier, stats, reference_planner, outcome.rerun, (_steps(outcome.episodes) - _steps(finished), wall_s)
+        ),
     )
     print(format_table(result))
     print(extras_line(result))
@@ -330,15 +332,21 @@ def _check_keeps_every_episode(finished: list[EpisodeMetrics], target: EpisodeTa
         )
 
 
+def _steps(episodes: list[EpisodeMetrics]) -> int:
+    return sum(e.steps for e in episodes)
+
+
 def _figures_of_every_part(
     earlier: EvalResult | None,
     stats: "ServerStats | None",
     reference_planner: str | None,
     rerun: list[int],
-    wall_s: float,
+    timing: tuple[int, float],
 ) -> dict[str, Any]:
     """The figures a result has beside its episodes, of this part of the run (its server's, its re-runs, its
-    wall time) and of the ``earlier`` part it went on from, as one (a stopped part wrote no server figures)."""
+    steps and wall time in ``timing``) and of the ``earlier`` part it went on from, as one (a stopped part wrote
+    no server figures and no wall time)."""
+    timed_steps, wall_s = timing
     batching = None if stats is None else Batching(batches=stats.batches, mean_batch_size=stats.mean_batch_size)
     displacement = (
         None
@@ -358,7 +366,9 @@ def _figures_of_every_part(
         checks.update(earlier.interventions_by_check)
         safety_layer = earlier.safety_layer if safety_layer is None else safety_layer
         rerun = sorted({*rerun, *earlier.rerun_episodes})
-        wall_s += earlier.wall_s or 0.0
+        earlier_timing = earlier.timing()
+        if earlier_timing is not None:
+            timed_steps, wall_s = timed_steps + earlier_timing[0], wall_s + earlier_timing[1]
     return {
         "batching": batching,
         "displacement": displacement,
@@ -366,6 +376,7 @@ def _figures_of_every_part(
         "safety_layer": safety_layer,
         "rerun_episodes": rerun,
         "wall_s": wall_s,
+        "timed_steps": timed_steps,
     }
 
 
@@ -425,7 +436,9 @@ def extras_line(result: EvalResult) -> str:
         )
     d = result.displacement
     if d is not None and d.ade_m is not None:
-        line += f"; ADE {d.ade_m:.2f} m, FDE {d.fde_m:.2f} m against {d.reference_planner}"
+        line += (
+            f"; ADE {d.ade_m:.2f} m, FDE {d.fde_m:.2f} m against {d.reference_planner} over {d.steps_compared:,} steps"
+        )
     if result.interventions_by_check:
         checks = ", ".join(f"{n} {check}" for check, n in sorted(result.interventions_by_check.items()))
         line += f"; safety layer replacements by check: {checks}"

@@ -46,6 +46,29 @@ def test_a_resumed_run_keeps_the_episodes_it_held_and_runs_only_the_rest(tmp_pat
     assert resumed.displacement is not None and resumed.displacement.steps_compared < resumed.steps
 
 
+@pytest.mark.timeout(300)
+def test_a_resumed_runs_speed_is_of_the_steps_its_wall_time_timed(tmp_path: Path) -> None:
+    """Found on the way: a part stopped by a signal writes no wall time, and the resumed result divided all
+    its steps by the last part's seconds (ResNet-50's Table 1 run read 242 steps/s where it drove 13)."""
+    whole, part = tmp_path / "whole.json", tmp_path / "part.json"
+    assert _eval("--episodes", "3", "--worlds", "1", "--json", str(whole)) == 0
+    stopped = json.loads(whole.read_text())
+    stopped["episodes"] = stopped["episodes"][:2]
+    stopped.update(complete=False, wall_s=None, batching=None, displacement=None)  # as a stopped run leaves it
+    part.write_text(json.dumps(stopped))
+
+    assert _eval("--episodes", "3", "--worlds", "1", "--resume", str(part)) == 0
+    resumed = EvalResult.read(part)
+    assert resumed.wall_s is not None and resumed.timed_steps == resumed.episodes[2].steps
+    assert resumed.steps_per_s == pytest.approx(resumed.episodes[2].steps / resumed.wall_s)
+
+    # a finished result that is resumed for more episodes times both parts
+    assert _eval("--episodes", "4", "--worlds", "1", "--resume", str(part)) == 0
+    longer = EvalResult.read(part)
+    assert longer.timed_steps == resumed.timed_steps + longer.episodes[3].steps
+    assert longer.wall_s is not None and longer.wall_s > resumed.wall_s
+
+
 @pytest.mark.parametrize(
     ("flags", "message"),
     [

@@ -73,6 +73,20 @@ def test_a_row_with_braked_steps_says_it_is_not_the_planners_alone():
     assert "| stopped (incomplete run) |" in markdown(table([clean, stopped]))
 
 
+def test_displacement_over_part_of_a_run_says_how_many_steps_it_covers():
+    """Found on the way: a run resumed after a stopped part compares plans only in the parts that ended on their
+    own, and Table 1 showed ResNet-50's ADE of its last 4,790 steps as if it were of all 82,600."""
+    from model.evaluation.displacement import DisplacementSummary
+
+    def compared(name: str, steps: int) -> EvalResult:
+        summary = DisplacementSummary(reference_planner="expert", ade_m=1.5, fde_m=3.0, steps_compared=steps)
+        return _result(name, 0, 3.0).model_copy(update={"displacement": summary})
+
+    text = markdown(table([compared("whole", 1003), compared("part", 250)]))  # 1000 steps each
+    assert "| 1.50 | 3.00 |" in _row(text, "whole")
+    assert "| 1.50 (250 of 1,000 steps) | 3.00 |" in _row(text, "part")
+
+
 def test_rows_of_a_safety_layer_show_the_plans_it_replaced_with_their_interval():
     bare = _result("bcssn", 0, 10.0)
     layered = EvalResult.build(

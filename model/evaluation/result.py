@@ -140,6 +140,11 @@ class EvalResult(BaseModel):
     batching: Batching | None = None
     displacement: DisplacementSummary | None = None
     wall_s: float | None = None
+    timed_steps: int | None = Field(
+        None,
+        description="the steps wall_s timed: those run in the parts that ended on their own (a part stopped by a "
+        "signal writes no wall time); None in files from before this field",
+    )
     resumed_at: list[int] = Field(
         default_factory=list,
         description="episode ids at which the run was resumed from its own earlier result (eval --resume); "
@@ -179,9 +184,18 @@ class EvalResult(BaseModel):
             layered = bool(self.interventions_by_check) or bool(rate and rate.count)
         return rate if layered else None
 
+    def timing(self) -> tuple[int, float] | None:
+        """(steps, seconds) of the parts whose wall time is known; None where none is, or for a resumed file from
+        before ``timed_steps``, whose wall time is of its last part alone."""
+        steps = self.timed_steps
+        if steps is None and not self.resumed_at:
+            steps = self.steps
+        return None if steps is None or not self.wall_s else (steps, self.wall_s)
+
     @property
     def steps_per_s(self) -> float | None:
-        return self.steps / self.wall_s if self.wall_s else None
+        timing = self.timing()
+        return None if timing is None else timing[0] / timing[1]
 
     def finished_prefix(self) -> list[EpisodeMetrics]:
         """Episodes 0 .. K-1 up to the first one this result lacks (a missing or unfinished one): what a resumed

@@ -69,6 +69,7 @@ class TableRow(BaseModel):
     collisions_per_1000_miles: CollisionRates
     ade_m: float | None
     fde_m: float | None
+    displacement_steps: int | None = None  # the steps ADE and FDE are of: fewer than steps after a stopped part
     latency_ms_p50: float
     braked_steps: int = 0
     complete: bool = True
@@ -167,6 +168,7 @@ def table(
                 collisions_per_1000_miles=result.collisions_per_1000_miles,
                 ade_m=None if displacement is None else displacement.ade_m,
                 fde_m=None if displacement is None else displacement.fde_m,
+                displacement_steps=None if displacement is None else displacement.steps_compared,
                 latency_ms_p50=result.latency_ms.p50,
                 braked_steps=result.braked_steps,
                 complete=result.complete,
@@ -213,7 +215,7 @@ def markdown(data: Table) -> str:
             f"{rates.front.count}/{rates.side.count}/{rates.rear.count}",
             f"{row.miles:.2f}",
             str(row.episodes),
-            _optional(row.ade_m),
+            _optional(row.ade_m) + _coverage(row),
             _optional(row.fde_m),
             f"{row.latency_ms_p50:.1f}",
             ", ".join(row.total_overlaps_with) or "none (ranked)",
@@ -272,3 +274,10 @@ def _rate_cell(rate: RatePer1000Miles) -> str:
 
 def _optional(value: float | None) -> str:
     return "-" if value is None else f"{value:.2f}"
+
+
+def _coverage(row: TableRow) -> str:
+    """How few of the row's steps its displacement errors are of, where they are not of all of them (a whole run
+    compares a few more than it keeps: the episodes still driving when it ended)."""
+    covered = row.displacement_steps
+    return "" if covered is None or covered >= row.steps else f" ({covered:,} of {row.steps:,} steps)"
