@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from model.files import checkpoint_config_path
 from model.planners.base import (
     TRAJECTORY_STEPS,
     PlanningInput,
@@ -51,7 +52,6 @@ class NetworkPlanner:
     def __init__(
         self, checkpoint: Path | str | None = None, device: str | None = None, backend: Backend | None = None
     ) -> None:
-        from model.files import checkpoint_config_path
         from model.networks import load_checkpoint, prepare_for_inference
 
         device = available_device(device or planner_device())
@@ -149,8 +149,6 @@ def onnx_cache_path(checkpoint: Path) -> Path:
     import hashlib
 
     import torch
-
-    from model.files import checkpoint_config_path
 
     digest = hashlib.sha256(torch.__version__.encode())
     for part in (checkpoint, checkpoint_config_path(checkpoint)):

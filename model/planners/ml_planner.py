@@ -18,6 +18,7 @@ stands for it here:
 
 from pathlib import Path
 
+from model.files import checkpoint_config_path
 from model.planners.base import Planner
 from model.planners.safety import SafetyLayer
 
@@ -37,7 +38,6 @@ class MLPlannerCheckpointError(ValueError):
 
 def ml_planner(checkpoint: Path | None) -> Planner:
     """The ML Planner from ``checkpoint`` (a ``vectorized`` network trained with ``bc-perturb``)."""
-    from model.files import checkpoint_config_path
     from model.networks.checkpoint import read_checkpoint_info
     from model.planners.learned import NetworkPlanner
 
