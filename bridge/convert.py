@@ -3,7 +3,18 @@
 import numpy as np
 
 from model.scene import AGENT_CLASSES, RoadMap, SceneFrame, ego_to_world
-from unity_protocol.messages import AgentBox, AgentLabel, EgoState, Lane, MapMessage, Observation, Waypoint
+from unity_protocol.messages import (
+    AgentBox,
+    AgentLabel,
+    CameraFrame,
+    CollisionEvent,
+    EgoState,
+    Environment,
+    Lane,
+    MapMessage,
+    Observation,
+    Waypoint,
+)
 
 _CLASS_INDEX = {name: i for i, name in enumerate(AGENT_CLASSES)}
 
@@ -64,6 +75,31 @@ def ego_state_from_scene(scene: SceneFrame, yaw_rate_radps: float = 0.0, steerin
         steering_rad=steering_rad,
         length_m=float(scene.ego_extent_m[0]),
         width_m=float(scene.ego_extent_m[1]),
+    )
+
+
+def observation_from_scene(
+    scene: SceneFrame,
+    world_id: str,
+    episode_id: int,
+    step: int,
+    collisions: list[CollisionEvent],
+    yaw_rate_radps: float = 0.0,
+    steering_rad: float = 0.0,
+    environment: Environment | None = None,
+    camera: CameraFrame | None = None,
+) -> Observation:
+    """A world's observation of ``scene`` at ``scene.sim_time_s``: its ego and agents as wire messages."""
+    return Observation(
+        world_id=world_id,
+        episode_id=episode_id,
+        step=step,
+        sim_time_s=scene.sim_time_s,
+        ego=ego_state_from_scene(scene, yaw_rate_radps=yaw_rate_radps, steering_rad=steering_rad),
+        agents=agents_from_scene(scene),
+        environment=Environment() if environment is None else environment,
+        camera=camera,
+        collisions=collisions,
     )
 
 

@@ -15,11 +15,11 @@ An ego that the planner drives more than ``max_off_map_m`` from every lane of a 
 the map: the episode ends there and says so (``left_map_at_step``); its metrics cover the steps driven.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from bridge.convert import agents_from_scene, ego_state_from_scene, map_message_from_road_map
+from bridge.convert import map_message_from_road_map, observation_from_scene
 from model.data.l5kit_zarr import L5kitZarr
 from model.evaluation.episodes import EpisodeMetrics
 from model.evaluation.l5kit_closed_loop import ReplaySceneMetrics, scene_metrics
@@ -110,31 +110,22 @@ class ReplayWorld:
 
     def scene(self) -> SceneFrame:
         """The logged agents of this step's frame around the simulated ego."""
-        logged = self.dataset.scene_frame(self.frames[self.step])
-        return SceneFrame(
+        return replace(
+            self.dataset.scene_frame(self.frames[self.step]),
             ego_xy_m=self.ego_xy_m,
             ego_yaw_rad=self.ego_yaw_rad,
-            ego_extent_m=logged.ego_extent_m,
             ego_velocity_mps=self.ego_velocity_mps,
-            agents_xy_m=logged.agents_xy_m,
-            agents_yaw_rad=logged.agents_yaw_rad,
-            agents_extent_m=logged.agents_extent_m,
-            agents_velocity_mps=logged.agents_velocity_mps,
-            agents_class=logged.agents_class,
-            agents_track_id=logged.agents_track_id,
             sim_time_s=self.sim_time_s,
         )
 
     def observation(self, world_id: str) -> Observation:
-        scene = self.scene()
-        return Observation(
-            world_id=world_id,
-            episode_id=self.episode_id,
-            step=self.step,
-            sim_time_s=self.sim_time_s,
-            ego=ego_state_from_scene(scene, yaw_rate_radps=self.ego_yaw_rate_radps),
-            agents=agents_from_scene(scene),
-            collisions=self.new_collisions,
+        return observation_from_scene(
+            self.scene(),
+            world_id,
+            self.episode_id,
+            self.step,
+            self.new_collisions,
+            yaw_rate_radps=self.ego_yaw_rate_radps,
         )
 
     def apply(self, action: Action) -> None:

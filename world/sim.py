@@ -10,7 +10,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from bridge.convert import agents_from_scene, ego_state_from_scene, map_message_from_road_map
+from bridge.convert import map_message_from_road_map, observation_from_scene
 from model.evaluation.episodes import EpisodeMetrics
 from model.polyline import pose_at
 from model.scene import AGENT_CLASSES, RoadMap, SceneFrame
@@ -119,16 +119,16 @@ class MockWorld:
 
     def observation(self, world_id: str) -> Observation:
         scene = self.scene()
-        return Observation(
-            world_id=world_id,
-            episode_id=self.episode_id,
-            step=self.step,
-            sim_time_s=self.sim_time_s,
-            ego=ego_state_from_scene(scene, yaw_rate_radps=self.ego.yaw_rate_radps, steering_rad=self.ego.steering_rad),
-            agents=agents_from_scene(scene),
+        return observation_from_scene(
+            scene,
+            world_id,
+            self.episode_id,
+            self.step,
+            self.new_collisions,
+            yaw_rate_radps=self.ego.yaw_rate_radps,
+            steering_rad=self.ego.steering_rad,
             environment=self._require_scenario().environment,
             camera=None if self.camera is None else camera_frame(self.camera, scene, self.camera_rng),
-            collisions=self.new_collisions,
         )
 
     def apply(self, action: Action) -> None:
