@@ -10,7 +10,6 @@ from unity_protocol import keys
 from unity_protocol.codec import MAGIC, decode, encode, peek_header
 from unity_protocol.errors import ErrorCode, ProtocolError
 from unity_protocol.golden import GOLDEN_DIR, golden_messages
-from unity_protocol.messages import EgoState, Observation
 from unity_protocol.schema import SCHEMA_PATH, schema_text
 from unity_protocol.version import check_compatible
 
@@ -35,6 +34,18 @@ def observation_body(**overrides) -> dict:
     return body
 
 
+def raster_frame(dtype: str, shape: list[int], nbytes: int, tail: bytes) -> bytes:
+    """An observation whose raster is array 0, described in the arrays table as given, ``tail`` its bytes."""
+    return frame(
+        {
+            "type": "observation",
+            "body": observation_body(raster={"$array": 0}),
+            "arrays": [{"dtype": dtype, "shape": shape, "offset": 0, "nbytes": nbytes}],
+        },
+        tail,
+    )
+
+
 @pytest.mark.parametrize("name", sorted(golden_messages()))
 def test_golden_vectors_are_what_the_encoder_writes_and_decode_back(name):
     message = golden_messages()[name]
@@ -47,16 +58,7 @@ def test_golden_vectors_are_what_the_encoder_writes_and_decode_back(name):
 
 def test_arrays_travel_as_raw_little_endian_bytes_not_json():
     raster = np.random.default_rng(0).random((224, 224, 5), dtype=np.float32)
-    data = encode(
-        Observation(
-            world_id="w",
-            episode_id=0,
-            step=0,
-            sim_time_s=0.0,
-            ego=EgoState(x_m=0, y_m=0, yaw_rad=0, vx_mps=0, vy_mps=0),
-            raster=raster,
-        )
-    )
+    data = encode(golden_messages()["observation_raster"].model_copy(update={"raster": raster}))
     header = peek_header(data)
     assert header["body"]["raster"] == {"$array": 0}
     assert header["arrays"][0] == {"dtype": "float32", "shape": [224, 224, 5], "offset": 0, "nbytes": raster.nbytes}
@@ -85,54 +87,10 @@ def test_arrays_travel_as_raw_little_endian_bytes_not_json():
             "ego",
         ),
         (frame({"type": "observation", "body": observation_body(sim_time_s=float("nan"))}), ErrorCode.NON_FINITE, None),
-        (
-            frame(
-                {
-                    "type": "observation",
-                    "body": observation_body(raster={"$array": 0}),
-                    "arrays": [{"dtype": "float32", "shape": [224, 224, 5], "offset": 0, "nbytes": 1003520}],
-                },
-                b"\x00" * 10,
-            ),
-            ErrorCode.MALFORMED,
-            "arrays.0",
-        ),
-        (
-            frame(
-                {
-                    "type": "observation",
-                    "body": observation_body(raster={"$array": 0}),
-                    "arrays": [{"dtype": "float64", "shape": [1], "offset": 0, "nbytes": 8}],
-                },
-                b"\x00" * 8,
-            ),
-            ErrorCode.MALFORMED,
-            "arrays.0.dtype",
-        ),
-        (
-            frame(
-                {
-                    "type": "observation",
-                    "body": observation_body(raster={"$array": 0}),
-                    "arrays": [{"dtype": "float32", "shape": [2], "offset": 0, "nbytes": 8}],
-                },
-                np.array([1.0, np.inf], "<f4").tobytes(),
-            ),
-            ErrorCode.NON_FINITE,
-            "arrays.0",
-        ),
-        (
-            frame(
-                {
-                    "type": "observation",
-                    "body": observation_body(raster={"$array": 0}),
-                    "arrays": [{"dtype": "float32", "shape": [2], "offset": 0, "nbytes": 8}],
-                },
-                b"\x00" * 8,
-            ),
-            ErrorCode.INVALID,
-            "raster",
-        ),
+        (raster_frame("float32", [224, 224, 5], 1003520, b"\x00" * 10), ErrorCode.MALFORMED, "arrays.0"),
+        (raster_frame("float64", [1], 8, b"\x00" * 8), ErrorCode.MALFORMED, "arrays.0.dtype"),
+        (raster_frame("float32", [2], 8, np.array([1.0, np.inf], "<f4").tobytes()), ErrorCode.NON_FINITE, "arrays.0"),
+        (raster_frame("float32", [2], 8, b"\x00" * 8), ErrorCode.INVALID, "raster"),
     ],
 )
 def test_bad_input_is_a_typed_error_naming_the_field(data, code, field):

@@ -7,6 +7,7 @@ Regenerate with ``bcssn-sim protocol golden`` only when the contract changes on 
 """
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -40,6 +41,12 @@ GOLDEN_DIR = Path(__file__).parent / "golden"
 
 def _waypoints(scale: float) -> list[Waypoint]:
     return [Waypoint(x_m=scale * (i + 1), y_m=0.25 * i, yaw_rad=0.0625 * i) for i in range(12)]
+
+
+def _at_rest(episode_id: int, step: int, sim_time_s: float, **payload: Any) -> Observation:
+    """unity-1's observation of an ego at rest at the origin, nothing around it, carrying ``payload``."""
+    ego = EgoState(x_m=0.0, y_m=0.0, yaw_rad=0.0, vx_mps=0.0, vy_mps=0.0)
+    return Observation(world_id="unity-1", episode_id=episode_id, step=step, sim_time_s=sim_time_s, ego=ego, **payload)
 
 
 GOLDEN_VERSION = "1.0.0"
@@ -87,20 +94,11 @@ def _messages() -> dict[str, Message]:
             ],
             collisions=[CollisionEvent(track_id=7, type=CollisionType.SIDE, sim_time_s=4.25)],
         ),
-        "observation_raster": Observation(
-            world_id="unity-1",
-            episode_id=3,
-            step=43,
-            sim_time_s=4.375,
-            ego=EgoState(x_m=0.0, y_m=0.0, yaw_rad=0.0, vx_mps=0.0, vy_mps=0.0),
-            raster=raster,
-        ),
-        "observation_camera": Observation(
-            world_id="unity-1",
+        "observation_raster": _at_rest(episode_id=3, step=43, sim_time_s=4.375, raster=raster),
+        "observation_camera": _at_rest(
             episode_id=0,
             step=0,
             sim_time_s=0.0,
-            ego=EgoState(x_m=0.0, y_m=0.0, yaw_rad=0.0, vx_mps=0.0, vy_mps=0.0),
             camera=CameraFrame(
                 intrinsics=CameraIntrinsics(
                     fx_px=800.0, fy_px=800.0, cx_px=320.0, cy_px=240.0, width_px=640, height_px=480
