@@ -67,7 +67,8 @@ def run_worlds(endpoint: str, worlds: int, seconds: float) -> dict:
 
 def with_server(planner: str, server_args: list[str], work: Callable[[str], T]) -> T:
     """Run ``work(endpoint)`` against a fresh ``bcssn-sim serve`` process, then stop it."""
-    from server.closed_loop import cli_command, free_endpoint, serving
+    from bcssn_sim.run.processes import cli_command, serving
+    from bridge.endpoints import free_endpoint
 
     endpoint = free_endpoint()
     with serving(

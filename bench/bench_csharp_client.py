@@ -23,10 +23,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from bcssn_sim.run.processes import cli_command, serving
 from bridge import csharp_client as csharp
 from bridge.client import WorldClient
+from bridge.endpoints import free_endpoint
 from bridge.unity_client import ReferenceScene, UnityReferenceClient
-from server.closed_loop import cli_command, free_endpoint, serving
 from unity_protocol.messages import WorldHello
 
 DT_S = 0.1

@@ -23,7 +23,7 @@ is measured twice, alternately, by this script, once on DIR's code (DIR first on
 server and its world processes) and once on this tree's, each in a process of its own, so that before and after
 share the machine's load and one measurement; the ratios after/before (whole run and steady state) are printed
 per row. ``--rounds R`` measures every row R times (all world counts, then again) and prints each ratio and
-their median: on a shared machine one pair of runs moves by 0.8x to 2x. DIR must have the ``server.closed_loop``
+their median: on a shared machine one pair of runs moves by 0.8x to 2x. DIR must have the ``bcssn_sim.run.closed_loop``
 helpers this script imports (any tree since bench_eval.py).
 """
 
@@ -165,18 +165,23 @@ def forward_ceiling(planner_name: str, batch: int, seconds: float, threads: int)
 def measure_row(planner: str, worlds: int, args: argparse.Namespace, threads: int | None = None) -> dict:
     """One planner and world count on this tree's code: a server, its worlds, and the forward ceiling; the
     server's planner threads ``threads`` (None: what eval sets, the cores the world processes leave)."""
-    from server.closed_loop import (
-        _child_env,
-        cli_command,
-        default_planner_threads,
-        default_world_processes,
-        free_endpoint,
-        serving,
-    )
+    try:
+        from bcssn_sim.run.closed_loop import default_planner_threads, default_world_processes
+        from bcssn_sim.run.processes import child_env, cli_command, serving
+        from bridge.endpoints import free_endpoint
+    except ImportError:  # a baseline tree from before the run package
+        from server.closed_loop import _child_env as child_env  # type: ignore[no-redef]
+        from server.closed_loop import (
+            cli_command,
+            default_planner_threads,
+            default_world_processes,
+            free_endpoint,
+            serving,
+        )
 
     processes = args.world_processes or default_world_processes(worlds)
     threads = threads or default_planner_threads(processes)
-    env = _child_env(OMP_NUM_THREADS=str(threads), BCSSN_PLANNER_THREADS=str(threads))
+    env = child_env(OMP_NUM_THREADS=str(threads), BCSSN_PLANNER_THREADS=str(threads))
     endpoint = free_endpoint()
     with serving(
         cli_command("serve", "--listen", endpoint, "--planner", planner, "--no-record", "--log-level", "WARNING"),

@@ -21,13 +21,13 @@ import numpy as np
 
 def drive(planner, episodes: int, seed: int) -> list[dict]:
     """The episodes' metrics with ``planner`` behind a real server, the world in this process."""
+    from bcssn_sim.run.worlds import run_episodes
     from bridge.client import WorldClient
-    from server.closed_loop import free_endpoint
+    from bridge.endpoints import free_endpoint
     from server.server import Server
     from server.settings import ServerSettings
     from unity_protocol.messages import VehicleParams, WorldHello
     from world.ego import EGO_MODELS
-    from world.runner import run_episodes
     from world.scenarios import suite_schedule
     from world.sim import MockWorld
 

@@ -21,9 +21,10 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from bcssn_sim.run.processes import constant_velocity_serve_command, start_server  # noqa: E402
 from bridge.client import WorldClient  # noqa: E402
+from bridge.endpoints import free_endpoint  # noqa: E402
 from bridge.session import open_session  # noqa: E402
-from server.closed_loop import constant_velocity_serve_command, free_endpoint, start_server  # noqa: E402
 from unity_protocol import keys  # noqa: E402
 from unity_protocol.codec import decode, encode  # noqa: E402
 from unity_protocol.fuzz import CATEGORIES, cases  # noqa: E402

@@ -14,14 +14,14 @@ import threading
 import time
 from collections.abc import Callable
 
+from bcssn_sim.run.worlds import ClientOptions, collecting_report, range_source, serve_worlds, world_hellos
+from bridge.endpoints import free_endpoint
 from model.planners.registry import make_planner
-from server.closed_loop import free_endpoint
 from server.outbox import Outbox
 from server.server import Server
 from server.settings import ServerSettings
 from unity_protocol.messages import WorldHello
 from world.ego import DynamicEgo
-from world.runner import ClientOptions, collecting_report, range_source, serve_worlds, world_hellos
 from world.sim import MockWorld
 
 

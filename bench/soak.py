@@ -21,10 +21,11 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from bcssn_sim.run.processes import constant_velocity_serve_command, start_server  # noqa: E402
 from bench.fuzz_server import rss_mb  # noqa: E402
 from bridge.client import WorldClient, discover_servers  # noqa: E402
+from bridge.endpoints import free_endpoint  # noqa: E402
 from bridge.session import open_session  # noqa: E402
-from server.closed_loop import constant_velocity_serve_command, free_endpoint, start_server  # noqa: E402
 from unity_protocol.codec import decode  # noqa: E402
 from unity_protocol.errors import ProtocolError  # noqa: E402
 from unity_protocol.messages import WorldHello  # noqa: E402

@@ -16,6 +16,11 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(probe.getsockname()[1])
 
 
+def free_endpoint(host: str = "127.0.0.1") -> str:
+    """A tcp endpoint on a port the OS says is free now."""
+    return f"tcp/{host}:{free_port(host)}"
+
+
 # Zenoh's link protocols (zenoh's `LocatorInspector`s); an endpoint is <protocol>/<address>[?<metadata>][#<config>].
 ZENOH_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream", "unixpipe", "serial", "vsock")
 

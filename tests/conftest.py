@@ -30,6 +30,14 @@ def require_csharp(probe):
         pytest.fail(f"{exc} (or set BCSSN_SKIP_CSHARP=1 to skip the C# tests)")
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every test that reads the l5kit sample (through the fixture below, directly or by another fixture) is
+    marked ``l5kit``, so that ``-m "not l5kit"`` (make test-fast) deselects it without a mark kept by hand."""
+    for item in items:
+        if "l5kit_sample_path" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.l5kit)
+
+
 @pytest.fixture(scope="session")
 def l5kit_sample_path() -> Path:
     """Path of the real one-scene l5kit zarr. Where it is not on the machine the test skips, except under

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from bcssn_sim.cli import main
+from bridge.endpoints import free_endpoint
 from model.data.dataset_dir import (
     META_FILE,
     MOCK_WORLD_TO_ECEF,
@@ -25,7 +26,6 @@ from model.planners.expert import ExpertPlanner
 from model.planners.registry import make_planner
 from model.raster import L5KIT_CONFIG, rasterize
 from model.scene import RoadMap
-from server.closed_loop import free_endpoint
 from server.server import Server
 from server.settings import ServerSettings
 from world.loop import run_local_episode

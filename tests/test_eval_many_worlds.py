@@ -7,10 +7,11 @@ import subprocess
 import pytest
 
 from bcssn_sim.cli import main
-from model.evaluation.dispatch import Dispatcher, EpisodeTarget
+from bcssn_sim.run.dispatch import Dispatcher, EpisodeTarget
+from bcssn_sim.run.processes import child_env, cli_command
+from bridge.endpoints import free_endpoint
 from model.evaluation.result import EvalResult
 from model.planners.registry import make_planner
-from server.closed_loop import _child_env, cli_command, free_endpoint
 from server.server import Server
 from server.settings import ServerSettings
 
@@ -64,7 +65,7 @@ def _world_processes(endpoint: str, count: int) -> list[subprocess.Popen]:
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
-            env=_child_env(),
+            env=child_env(),
         )
         for k in range(count)
     ]

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from bcssn_sim.cli import main
-from model.evaluation.dispatch import Dispatcher, EpisodeTarget
+from bcssn_sim.run.dispatch import Dispatcher, EpisodeTarget
 from model.evaluation.result import EvalResult
 from model.networks import create_network
 from model.networks.checkpoint import save_checkpoint

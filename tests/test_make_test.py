@@ -24,3 +24,31 @@ def test_make_test_runs_ruff_format_check_and_mypy_before_pytest():
 
 def test_ci_runs_make_test():
     assert (REPO_ROOT / ".ci" / "run").read_text().strip().splitlines()[-1] == "make test"
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
+def test_make_test_fast_lints_and_deselects_the_slow_tiers_without_apt():
+    done = subprocess.run(["make", "-n", "test-fast"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "apt-get" not in done.stdout and "dpkg" not in done.stdout, done.stdout
+    commands = [line.strip() for line in done.stdout.splitlines()]
+    assert any(c.endswith("mypy") for c in commands), commands
+    pytest_command = next(c for c in commands if "-m pytest" in c)
+    assert '-m "not slow and not csharp and not browser and not l5kit"' in pytest_command
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="make is not installed")
+def test_make_test_runs_every_test_with_the_toolchains():
+    done = subprocess.run(["make", "-n", "test"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("dpkg -s") == 2, done.stdout  # the C# and browser toolchains' checks
+    pytest_command = next(line.strip() for line in done.stdout.splitlines() if "-m pytest" in line)
+    assert ' -m "' not in pytest_command, pytest_command
+
+
+def test_the_fast_tiers_markers_are_registered():
+    import tomllib
+
+    options = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
+    assert "--strict-markers" in options["addopts"]
+    assert {m.split(":")[0] for m in options["markers"]} >= {"slow", "csharp", "browser", "l5kit"}

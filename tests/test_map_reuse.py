@@ -5,8 +5,8 @@ server does not have is refused with no_map and answered by the whole map."""
 import pytest
 
 from bridge.client import WorldClient
+from bridge.endpoints import free_endpoint
 from model.planners.registry import make_planner
-from server.closed_loop import free_endpoint
 from server.server import Server
 from server.settings import ServerSettings
 from unity_protocol.codec import decode, encode, map_content_hash

@@ -3,17 +3,17 @@ tracked, compared with the world's truth; and a whole episode planned on the cam
 
 import numpy as np
 
+from bcssn_sim.run.worlds import run_episodes
 from bridge.client import WorldClient
+from bridge.endpoints import free_endpoint
 from model.planners.constant_velocity import ConstantVelocityPlanner
 from model.planners.registry import make_planner
-from server.closed_loop import free_endpoint
 from server.perception import CameraTracker, fit_track
 from server.server import Server
 from server.settings import ServerSettings
 from unity_protocol.messages import CollisionType, WorldHello
 from world.camera import CameraConfig
 from world.loop import plan_action
-from world.runner import run_episodes
 from world.sim import MockWorld
 
 

@@ -16,8 +16,8 @@ import pytest
 from test_server import client, wait_until
 from test_unity_reference_client import straight_road, unity_world
 
+from bridge.endpoints import free_endpoint
 from model.planners.registry import make_planner
-from server.closed_loop import free_endpoint
 from server.server import Server
 from server.settings import ServerSettings, is_ready_line
 from unity_protocol.errors import ErrorCode, ProtocolError

@@ -26,6 +26,8 @@ from bridge.endpoints import free_port
 from server.recording import SessionRecorder
 from unity_protocol.messages import EpisodeEnd
 
+pytestmark = pytest.mark.browser
+
 CYAN = (0, 255, 255)
 SHOWN = 0.01  # the raster view covers ~3 % of a 1280x800 window with the default blueprint
 ABSENT = 0.0005

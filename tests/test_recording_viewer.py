@@ -171,7 +171,7 @@ def test_demo_with_the_web_viewer_runs_and_leaves_no_viewer(tmp_path: Path) -> N
 
 def test_demo_says_what_the_server_printed_instead_of_its_ready_line() -> None:
     """The web viewer's URL on the server's stdout once read as "did not start within 120 s"."""
-    from server.closed_loop import serving
+    from bcssn_sim.run.processes import serving
 
     with pytest.raises(RuntimeError, match="first line was not its ready line.*rerun web viewer"):
         with serving([sys.executable, "-c", "print('rerun web viewer: http://127.0.0.1:1/')"]):

@@ -10,10 +10,10 @@ import time
 import pytest
 from child_processes import marked_env, processes_with, read_line_containing, wait_gone
 
+from bcssn_sim.run.processes import cli_command
 from model.evaluation.result import EvalResult
 from model.evaluation.table import format_table
 from model.planners.registry import make_planner
-from server.closed_loop import cli_command
 from server.server import Server
 from server.settings import ServerSettings
 

@@ -185,8 +185,8 @@ def test_lane_following_idm_keeps_a_free_agent_on_its_curving_lane():
 
 def test_the_server_says_in_each_action_what_the_layer_did(tmp_path):
     from bridge.client import WorldClient
+    from bridge.endpoints import free_endpoint
     from model.planners.registry import make_planner
-    from server.closed_loop import free_endpoint
     from server.server import Server
     from server.settings import ServerSettings
     from unity_protocol.messages import AgentBox, EgoState, Observation, WorldHello

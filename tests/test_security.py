@@ -8,9 +8,9 @@ import pytest
 import zenoh
 
 from bridge.client import ServerUnavailable, WorldClient
+from bridge.endpoints import free_endpoint
 from bridge.session import open_session
 from model.planners.registry import make_planner
-from server.closed_loop import free_endpoint
 from server.security import client_config, write_secure_setup
 from server.server import Server
 from server.settings import ServerSettings

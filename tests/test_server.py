@@ -8,10 +8,11 @@ import time
 
 import pytest
 
+from bcssn_sim.run.processes import constant_velocity_serve_command, start_server
 from bridge.client import WorldClient
+from bridge.endpoints import free_endpoint
 from bridge.session import open_session
 from model.planners.registry import make_planner
-from server.closed_loop import constant_velocity_serve_command, free_endpoint, start_server
 from server.server import Server
 from server.settings import ServerSettings
 from unity_protocol import keys

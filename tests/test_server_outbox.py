@@ -9,8 +9,8 @@ from collections.abc import Iterator
 import pytest
 import zenoh
 
+from bridge.endpoints import free_endpoint
 from bridge.session import open_session
-from server.closed_loop import free_endpoint
 from server.outbox import Outbox
 
 KEY = "bcssn/test/outbox"

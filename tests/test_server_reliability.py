@@ -9,9 +9,9 @@ import time
 import pytest
 
 from bridge.client import WorldClient, discover_servers
+from bridge.endpoints import free_endpoint
 from bridge.session import SharedSession, open_session
 from model.planners.registry import make_planner
-from server.closed_loop import free_endpoint
 from server.server import Server
 from server.settings import ServerSettings
 from tests.test_server import wait_until

@@ -4,7 +4,7 @@ import subprocess
 import sys
 import textwrap
 
-from server.closed_loop import free_endpoint
+from bridge.endpoints import free_endpoint
 from tests.test_world_faults import kill, serve
 
 SENDER = textwrap.dedent("""

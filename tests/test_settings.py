@@ -6,8 +6,8 @@ import sys
 
 from bcssn_sim.cli.demo import configure as configure_demo
 from bcssn_sim.cli.serve import configure as configure_serve
+from bridge.endpoints import free_endpoint
 from model.planners.registry import DEFAULT_PLANNER
-from server.closed_loop import free_endpoint
 from server.settings import ServerSettings
 
 

@@ -69,6 +69,7 @@ def _write_reference_client_bytes(directory: Path) -> None:
     (directory / "map.bin").write_bytes(encode(road))
 
 
+@pytest.mark.csharp
 def test_csharp_package_tests_pass(toolchain: dict[str, str], tmp_path: Path) -> None:
     runtime = csharp.compile_runtime(tmp_path)
     tests = require_csharp(lambda: csharp.compile_nunit_tests(runtime, csharp.PACKAGE / "Tests", "Bcssn.Sim.Tests"))
@@ -79,6 +80,7 @@ def test_csharp_package_tests_pass(toolchain: dict[str, str], tmp_path: Path) ->
     assert result.total >= 100, f"only {result.total} C# tests ran; the package's tests went missing:\n{result.output}"
 
 
+@pytest.mark.csharp
 def test_monobehaviours_compile_against_the_unity_api(toolchain: dict[str, str], tmp_path: Path) -> None:
     unity_engine = tmp_path / "UnityEngine.dll"
     subset = csharp.PACKAGE / "Tests~" / "UnityEngineSubset.cs"

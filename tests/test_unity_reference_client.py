@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from bridge.client import WorldClient
+from bridge.endpoints import free_endpoint
 from bridge.unity_client import (
     UnityAgent,
     UnityBody,
@@ -17,7 +18,6 @@ from bridge.unity_client import (
     wheel_command,
 )
 from model.planners.registry import make_planner
-from server.closed_loop import free_endpoint
 from server.server import Server
 from server.settings import ServerSettings
 from unity_protocol.messages import AgentLabel, Controls, EpisodeEnd, WorldHello

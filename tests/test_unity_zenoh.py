@@ -22,12 +22,15 @@ import numpy as np
 import pytest
 from conftest import require_csharp, under_ci
 
+from bcssn_sim.run.processes import cli_command
 from bridge import csharp_client as csharp
 from bridge.client import WorldClient
+from bridge.endpoints import free_endpoint
 from bridge.unity_client import ReferenceScene, UnityReferenceClient
-from server.closed_loop import cli_command, free_endpoint
 from server.settings import is_ready_line
 from unity_protocol.messages import VehicleParams, WorldHello
+
+pytestmark = pytest.mark.csharp  # every test drives the C# client built with mono
 
 SERVER_READY_TIMEOUT_S = 60.0
 CLIENT_TIMEOUT_S = 120.0

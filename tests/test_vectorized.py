@@ -176,7 +176,7 @@ def test_the_server_plans_two_worlds_in_shared_batches_on_onnx_runtime(
 
     from bridge.client import WorldClient
     from bridge.convert import map_message_from_road_map, road_map_from_message, scene_from_observation
-    from server.closed_loop import free_endpoint
+    from bridge.endpoints import free_endpoint
     from server.server import Server
     from server.settings import ServerSettings
     from unity_protocol.messages import EgoState, Observation, WorldHello

@@ -8,7 +8,8 @@ import subprocess
 import sys
 import time
 
-from server.closed_loop import constant_velocity_serve_command, free_endpoint, start_server
+from bcssn_sim.run.processes import constant_velocity_serve_command, start_server
+from bridge.endpoints import free_endpoint
 
 
 def serve(endpoint: str) -> subprocess.Popen:

@@ -9,12 +9,12 @@ import pytest
 from bcssn_sim.cli import main
 from bridge.client import WorldClient
 from bridge.convert import waypoints
+from bridge.endpoints import free_endpoint
 from model.data.dataset_dir import DatasetWriter, open_dataset
 from model.data.l5kit_zarr import L5kitZarr
 from model.evaluation.l5kit_closed_loop import summarize
 from model.planners.expert import ExpertPlanner
 from model.planners.registry import make_planner
-from server.closed_loop import free_endpoint
 from server.server import Server
 from server.settings import ServerSettings
 from unity_protocol.messages import Action, Controls, WorldHello

@@ -3,14 +3,14 @@ in-process loop: the same episodes give the same metrics."""
 
 import pytest
 
+from bcssn_sim.run.worlds import run_episodes
 from bridge.client import WorldClient
+from bridge.endpoints import free_endpoint
 from model.planners.registry import make_planner
-from server.closed_loop import free_endpoint
 from server.server import Server
 from server.settings import ServerSettings
 from unity_protocol.messages import WorldHello
 from world.loop import run_local_episode
-from world.runner import run_episodes
 from world.sim import MockWorld
 
 SCHEDULE = [("lead_brake", 0), ("crossing", 1)]

@@ -8,8 +8,8 @@ import textwrap
 
 import pytest
 
+from bridge.endpoints import free_endpoint
 from bridge.session import open_session
-from server.closed_loop import free_endpoint
 from server.settings import ServerSettings, is_ready_line
 
 EXIT_WITHIN_S = 60.0  # generous: a hung process never exits, a loaded 2-core machine is only slow

@@ -1,6 +1,6 @@
 """The world's side of the closed loop, independent of who plans: observe, ask for an action, apply.
 
-``run_episode`` is shared by the product path (``world.runner``, where ``act`` is
+``run_episode`` is shared by the product path (``bcssn_sim.run.worlds``, where ``act`` is
 ``WorldClient.step``) and by the in-process loop of tests and tools (``act_locally``: the planner
 called directly, no Zenoh). The local Action is built as the server builds it (the trajectory in
 both frames); its controls are zero because the kinematic ego follows the trajectory.

@@ -1,7 +1,7 @@
 """``bcssn-sim demo``: a server and mock-world processes over Zenoh on loopback, the scenario suite, the table.
 
 ``eval`` takes the same arguments (``add_closed_loop_arguments``); the run itself is
-``server.closed_loop``'s.
+``bcssn_sim.run.closed_loop``'s.
 """
 
 import argparse
@@ -112,6 +112,6 @@ def add_closed_loop_arguments(parser: argparse.ArgumentParser, default_episodes:
 
 
 def run(args: argparse.Namespace) -> int:
-    from server.closed_loop import run_closed_loop
+    from bcssn_sim.run.closed_loop import run_closed_loop
 
     return run_closed_loop(args, reference_planner=None)

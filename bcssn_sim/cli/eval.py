@@ -27,7 +27,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from server.closed_loop import run_closed_loop, run_replay
+    from bcssn_sim.run.closed_loop import run_closed_loop, run_replay
 
     if args.replay is not None:
         return run_replay(args)

@@ -95,13 +95,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.replay is not None:
         return run_replay(args)
-    from model.evaluation.result import EvalResult, RunSettings
-    from model.evaluation.table import format_table
-    from unity_protocol.messages import VehicleParams, WorldHello
-    from world.camera import CameraConfig
-    from world.ego import EGO_MODELS
-    from world.recording import EpisodeRecorder
-    from world.runner import (
+    from bcssn_sim.run.worlds import (
         ClientOptions,
         collecting_report,
         range_source,
@@ -110,6 +104,12 @@ def run(args: argparse.Namespace) -> int:
         stdout_report,
         world_hellos,
     )
+    from model.evaluation.result import EvalResult, RunSettings
+    from model.evaluation.table import format_table
+    from unity_protocol.messages import VehicleParams, WorldHello
+    from world.camera import CameraConfig
+    from world.ego import EGO_MODELS
+    from world.recording import EpisodeRecorder
     from world.scenarios import SCENARIOS
     from world.sim import MockWorld
 

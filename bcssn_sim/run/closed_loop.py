@@ -9,22 +9,20 @@ episode ids to whichever world is free (``model.evaluation.dispatch``), stop the
 import argparse
 import functools
 import os
-import select
-import signal
 import subprocess
 import sys
 import tempfile
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ParamSpec
 
 from tqdm import tqdm
 
-from bridge.endpoints import free_port
-from model.evaluation.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
+from bcssn_sim.run.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
+from bcssn_sim.run.processes import ServerStartError, child_env, cli_command, serving
+from bridge.endpoints import free_endpoint
 from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
 from model.evaluation.result import Batching, EvalResult, ProgressiveResult, ResumeError, RunSettings
@@ -32,12 +30,11 @@ from model.evaluation.table import format_table
 from model.files import CheckpointDigests
 from model.planners.base import PLANNER_DEVICE_ENV, PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
 from server.children import tied
-from server.settings import is_ready_line, ready_line_planner
+from server.settings import ready_line_planner
 
 if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run has ended
     from server.server import ServerStats
 
-SERVER_READY_TIMEOUT_S = 120.0
 P = ParamSpec("P")
 
 
@@ -55,23 +52,6 @@ def default_world_processes(worlds: int, cpus: int | None = None) -> int:
 def default_planner_threads(world_processes: int, cpus: int | None = None) -> int:
     """The cores the world processes leave (torch's default of all cores fights them and Zenoh's threads)."""
     return max(1, (cpus or os.cpu_count() or 1) - world_processes)
-
-
-def free_endpoint(host: str = "127.0.0.1") -> str:
-    """A tcp endpoint on a port the OS says is free now."""
-    return f"tcp/{host}:{free_port(host)}"
-
-
-def cli_command(*args: str) -> list[str]:
-    return [sys.executable, "-m", "bcssn_sim.cli", *args]
-
-
-def constant_velocity_serve_command(endpoint: str, log_level: str = "WARNING") -> list[str]:
-    """``serve`` on ``endpoint`` with the constant-velocity planner and no recording: the server that tests
-    and benchmarks run when the wire and the server, not a planner, are what they look at."""
-    return cli_command(
-        "serve", "--listen", endpoint, "--planner", "constant-velocity", "--no-record", "--log-level", log_level
-    )
 
 
 def server_command(
@@ -200,7 +180,7 @@ def run_replay(args: argparse.Namespace) -> int:
             ]
             if args.json:
                 command += ["--json", str(args.json)]
-            return subprocess.run(tied(cli_command(*command)), env=_child_env()).returncode
+            return subprocess.run(tied(cli_command(*command)), env=child_env()).returncode
 
 
 @_server_start_failure_exits_2
@@ -237,7 +217,7 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     resumed_at = [] if earlier is None else [*earlier.resumed_at, len(finished)]
     with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
         stats_path = Path(tmp) / "server.json"
-        server_env = _child_env(**config.planner_env())
+        server_env = child_env(**config.planner_env())
         with serving(server_command(args, endpoint, stats_path, reference_planner), server_env) as ready:
             planner = ready_line_planner(ready)  # the server's name for it (e.g. "bcssn+safety")
             # hashed once the server has loaded it: a missing file is the server's error, said in its own words
@@ -387,7 +367,7 @@ def _run_worlds(
     partial: ProgressiveResult | None,
     finished: list[EpisodeMetrics],
 ) -> DispatchOutcome:
-    world_env = _child_env(OMP_NUM_THREADS="1")
+    world_env = child_env(OMP_NUM_THREADS="1")
     processes = [
         subprocess.Popen(
             tied(world_command(args, endpoint, n, k)),
@@ -443,71 +423,3 @@ def extras_line(result: EvalResult) -> str:
         checks = ", ".join(f"{n} {check}" for check, n in sorted(result.interventions_by_check.items()))
         line += f"; safety layer replacements by check: {checks}"
     return line
-
-
-def _child_env(**overrides: str) -> dict[str, str]:
-    env = {**os.environ, **overrides}
-    env.setdefault("PYTHONUNBUFFERED", "1")
-    return env
-
-
-@contextmanager
-def serving(command: list[str], env: dict[str, str] | None = None) -> Iterator[str]:
-    """Run a ``bcssn-sim serve`` command as a child process until the block ends (then SIGINT: a clean
-    close, the recording gets its footer); yields the server's ready line, which it also prints."""
-    server, ready = start_server(command, env=env or _child_env())
-    try:
-        print(ready, flush=True)
-        yield ready
-    finally:
-        _stop(server)
-
-
-def start_server(command: list[str], **popen: Any) -> tuple[subprocess.Popen, str]:
-    """Start a ``bcssn-sim serve`` command as a child (``popen``: more Popen arguments) and return it with its
-    ready line once it printed it; a server that exits or says anything else first is stopped, and raises."""
-    # SIGINT on our death: the clean close that writes the recording's footer, as _stop sends.
-    server = subprocess.Popen(tied(command, "INT"), stdout=subprocess.PIPE, text=True, **popen)
-    try:
-        return server, _wait_ready(server)
-    except BaseException:
-        _stop(server)
-        raise
-
-
-class ServerStartError(RuntimeError):
-    """The server child did not get ready: it exited (its own error is on stderr, above), stayed silent, or
-    printed something other than its ready line."""
-
-
-def _wait_ready(server: subprocess.Popen) -> str:
-    """The server prints one line once its session is open; silence or anything else is a failed start."""
-    assert server.stdout is not None, "started with stdout=PIPE"
-    readable, _, _ = select.select([server.stdout], [], [], SERVER_READY_TIMEOUT_S)
-    if not readable:
-        raise ServerStartError(
-            f"the server printed nothing within {SERVER_READY_TIMEOUT_S:.0f} s (exit code {server.poll()})"
-        )
-    line = server.stdout.readline()
-    if not line:  # end of its output: it is exiting, and has said why on its stderr
-        try:
-            code: int | None = server.wait(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            code = None
-        raise ServerStartError(f"the server exited with code {code} before it was ready (its error is above)")
-    if not is_ready_line(line):
-        # Anything else on its stdout first (the web viewer's URL once was) is a server that broke the contract.
-        raise ServerStartError(
-            f"the server's first line was not its ready line (exit code {server.poll()}): {line.strip()!r}"
-        )
-    return line.strip()
-
-
-def _stop(process: subprocess.Popen, timeout_s: float = 30.0) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()

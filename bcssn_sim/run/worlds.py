@@ -4,7 +4,7 @@ lockstep, exactly as Unity talks to the server; one or several worlds per proces
 Several worlds in one process are threads, each with its own WorldClient (its own Zenoh session and world
 id) and its own MockWorld; each blocks in ``WorldClient.step`` while the server plans, so the threads
 overlap their waits. They take episode ids from one source (an in-process range, or the eval process over
-stdin: ``model.evaluation.dispatch``) and derive each episode's scenario and seed from its id alone.
+stdin: ``bcssn_sim.run.dispatch``) and derive each episode's scenario and seed from its id alone.
 """
 
 import logging
@@ -17,9 +17,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from bcssn_sim.run.dispatch import EpisodeDone, EpisodeFailed, encode_message
 from bridge.client import ServerUnavailable, WorldClient
 from bridge.session import SharedSession
-from model.evaluation.dispatch import EpisodeDone, EpisodeFailed, encode_message
 from model.evaluation.episodes import EpisodeMetrics
 from unity_protocol.messages import EpisodeEnd, ServerInfo, WorldHello
 from world.fallback import BrakeOnPlannerError
