@@ -28,6 +28,7 @@ from bridge import csharp_client as csharp
 from bridge.client import WorldClient
 from bridge.endpoints import free_endpoint
 from bridge.unity_client import ReferenceScene, UnityReferenceClient
+from model.files import atomic_write
 from unity_protocol.messages import WorldHello
 
 DT_S = 0.1
@@ -83,6 +84,12 @@ def ratio_interval(numerator: np.ndarray, denominator: np.ndarray, q: float, res
     return [float(np.percentile(ratios, 2.5)), float(np.percentile(ratios, 97.5))]
 
 
+def ratio_text(result: dict, percentile: int) -> str:
+    """The C#/Python ratio at ``percentile`` and its 95 % interval, as the summary line prints it."""
+    low, high = result[f"ratio_p{percentile}_95ci"]
+    return f"p{percentile} x{result[f'ratio_p{percentile}']:.2f} (95% CI {low:.2f}-{high:.2f})"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300)
@@ -130,15 +137,9 @@ def main() -> None:
             f"{name:7s} n={f['count']:5d}  p50 {f['p50_ms']:7.3f} ms  p99 {f['p99_ms']:7.3f} ms  "
             f"mean {f['mean_ms']:7.3f} ms"
         )
-    print(
-        f"C#/Python  p50 x{result['ratio_p50']:.2f} "
-        f"(95% CI {result['ratio_p50_95ci'][0]:.2f}-{result['ratio_p50_95ci'][1]:.2f})"
-        f"  p99 x{result['ratio_p99']:.2f} "
-        f"(95% CI {result['ratio_p99_95ci'][0]:.2f}-{result['ratio_p99_95ci'][1]:.2f})"
-    )
+    print(f"C#/Python  {ratio_text(result, 50)}  {ratio_text(result, 99)}")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        atomic_write(args.json, json.dumps(result, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from model.files import atomic_write
 from server.recording import SessionRecorder
 from unity_protocol.messages import (
     Action,
@@ -280,8 +281,7 @@ def main() -> None:
                     f"round {got['round_s']:6.2f} s ({got['round_s'] / none['round_s']:.2f}x) {size}"
                 )
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(figures, indent=2) + "\n")
+        atomic_write(args.json, json.dumps(figures, indent=2) + "\n")
 
 
 if __name__ == "__main__":
