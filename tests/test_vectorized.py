@@ -88,7 +88,7 @@ def test_the_ego_is_seen_by_its_speed_along_its_heading_not_by_its_sideways_moti
     is a copycat shortcut: on 12 perturbed expert episodes (seeds 1000-1011) it explains 44 % of the
     variance of the logged lateral end point at 1.2 s against 13 % for the lane offset and heading together,
     and given it the offset's coefficient has the wrong sign (bench/lane_signal.py; less on the table's 150
-    episodes, see the README).
+    episodes, see results/table1-reading.md).
     A network that reads it continues its current motion instead of reading the lane: after a push, or in
     the lane-keeping probe, that motion is straight ahead. So the ego's row carries only its speed along
     its heading (and the history that speed draws), on the server as in training."""

@@ -38,7 +38,7 @@ def test_cli_writes_the_fit(tmp_path, capsys):
 
 
 def test_the_shipped_bcssn_keeps_its_lane():
-    """A checkpoint whose plans ignore the lane drifts out of it in closed loop (README, Results)."""
+    """A checkpoint whose plans ignore the lane drifts out of it in closed loop (results/table1-reading.md)."""
     from model.planners.learned import NetworkPlanner
 
     response = lane_keeping_response(NetworkPlanner(), episodes=5)
