@@ -6,9 +6,8 @@ import shutil
 
 import numpy as np
 import pytest
+from local_server import world_against
 
-from bcssn_sim.cli import main
-from bridge.endpoints import free_endpoint
 from model.data.dataset_dir import (
     META_FILE,
     MOCK_WORLD_TO_ECEF,
@@ -23,11 +22,8 @@ from model.data.samples import EgoSamples
 from model.data.semantic_map import SemanticMapError, world_to_ecef_at
 from model.data.writer import ZarrEpisodeWriter
 from model.planners.expert import ExpertPlanner
-from model.planners.registry import make_planner
 from model.raster import L5KIT_CONFIG, rasterize
 from model.scene import RoadMap
-from server.server import Server
-from server.settings import ServerSettings
 from world.loop import run_local_episode
 from world.recording import EpisodeRecorder
 from world.sim import MockWorld
@@ -141,25 +137,8 @@ def test_a_semantic_map_of_another_place_is_refused(tmp_path, recorded):
 
 @pytest.mark.timeout(120)
 def test_world_record_dir_writes_a_dataset_directory(tmp_path):
-    endpoint = free_endpoint()
-    with Server(ServerSettings(listen=[endpoint], planner="expert"), make_planner("expert")):
-        assert (
-            main(
-                [
-                    "world",
-                    "--connect",
-                    endpoint,
-                    "--scenario",
-                    "plain",
-                    "--episodes",
-                    "1",
-                    "--no-progress",
-                    "--record",
-                    str(tmp_path / "rec"),
-                ]
-            )
-            == 0
-        )
+    flags = ["--scenario", "plain", "--episodes", "1", "--no-progress", "--record", str(tmp_path / "rec")]
+    assert world_against("expert", *flags) == 0
     data = open_dataset(tmp_path / "rec", own_maps=False)
     assert data.num_scenes > 1 and len(data.road_map(0).lane_ids) > 0
     assert (tmp_path / "rec" / SEMANTIC_MAP_FILE).is_file() and (tmp_path / "rec" / META_FILE).is_file()

@@ -5,15 +5,13 @@ import signal
 import subprocess
 
 import pytest
+from local_server import serve, world_against
 
 from bcssn_sim.cli import main
 from bcssn_sim.run.dispatch import Dispatcher, EpisodeTarget
 from bcssn_sim.run.processes import child_env, cli_command
 from bridge.endpoints import free_endpoint
 from model.evaluation.result import EvalResult
-from model.planners.registry import make_planner
-from server.server import Server
-from server.settings import ServerSettings
 
 
 def _eval(tmp_path, planner: str, worlds: int, processes: int, miles: float) -> EvalResult:
@@ -74,7 +72,7 @@ def _world_processes(endpoint: str, count: int) -> list[subprocess.Popen]:
 @pytest.mark.timeout(120)
 def test_the_episodes_of_a_world_process_that_dies_are_rerun_elsewhere_or_reported_missing():
     endpoint = free_endpoint()
-    with Server(ServerSettings(listen=[endpoint], planner="constant-velocity"), make_planner("constant-velocity")):
+    with serve(endpoint, "constant-velocity"):
         processes = _world_processes(endpoint, 2)
         dispatcher = Dispatcher(processes, [1, 1], EpisodeTarget(episodes=4))
         killed = []
@@ -120,29 +118,9 @@ def test_a_planner_device_the_server_lacks_stops_the_run_with_the_servers_reason
 
 @pytest.mark.timeout(120)
 def test_one_world_process_with_two_worlds_runs_every_episode_once(tmp_path):
-    endpoint, out = free_endpoint(), tmp_path / "world.json"
-    with Server(ServerSettings(listen=[endpoint], planner="constant-velocity"), make_planner("constant-velocity")):
-        assert (
-            main(
-                [
-                    "world",
-                    "--connect",
-                    endpoint,
-                    "--episodes",
-                    "3",
-                    "--worlds",
-                    "2",
-                    "--scenario",
-                    "lead_brake",
-                    "--seed",
-                    "7",
-                    "--no-progress",
-                    "--json",
-                    str(out),
-                ]
-            )
-            == 0
-        )
+    out = tmp_path / "world.json"
+    flags = ["--episodes", "3", "--worlds", "2", "--scenario", "lead_brake", "--seed", "7", "--no-progress"]
+    assert world_against("constant-velocity", *flags, "--json", str(out)) == 0
     result = EvalResult.read(out)
     assert result.planner == "constant-velocity" and result.run.worlds == 2
     assert [(e.episode_id, e.scenario, e.seed) for e in result.episodes] == [(i, "lead_brake", 7 + i) for i in range(3)]

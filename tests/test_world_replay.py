@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from local_server import serve, world_against
 
 from bcssn_sim.cli import main
 from bridge.client import WorldClient
@@ -15,8 +16,6 @@ from model.data.l5kit_zarr import L5kitZarr
 from model.evaluation.l5kit_closed_loop import summarize
 from model.planners.expert import ExpertPlanner
 from model.planners.registry import make_planner
-from server.server import Server
-from server.settings import ServerSettings
 from unity_protocol.messages import Action, Controls, WorldHello
 from world.loop import plan_action, run_episode, run_local_episode
 from world.recording import EpisodeRecorder
@@ -92,7 +91,7 @@ def test_an_offset_ego_has_that_displacement_and_distance_to_the_log(sample):
 def test_replay_over_zenoh_matches_the_in_process_loop(sample):
     planner = "constant-velocity"
     endpoint = free_endpoint()
-    with Server(ServerSettings(listen=[endpoint], planner=planner), make_planner(planner)):
+    with serve(endpoint, planner):
         with WorldClient(WorldHello(world_id="replay-test", world_name="l5kit-replay"), connect=[endpoint]) as client:
             (remote,) = replay_scenes(client, ReplayWorld(sample), range(1), progress=False)
     local_world = ReplayWorld(sample)
@@ -133,23 +132,8 @@ def test_bad_scene_choices_are_refused(sample):
 
 @pytest.mark.timeout(120)
 def test_world_replay_cli_writes_the_summary_and_refuses_bad_data(l5kit_sample_path, tmp_path, capsys):
-    endpoint = free_endpoint()
-    with Server(ServerSettings(listen=[endpoint], planner="constant-velocity"), make_planner("constant-velocity")):
-        assert (
-            main(
-                [
-                    "world",
-                    "--connect",
-                    endpoint,
-                    "--replay",
-                    str(l5kit_sample_path),
-                    "--no-progress",
-                    "--json",
-                    str(tmp_path / "replay.json"),
-                ]
-            )
-            == 0
-        )
+    flags = ["--replay", str(l5kit_sample_path), "--no-progress", "--json", str(tmp_path / "replay.json")]
+    assert world_against("constant-velocity", *flags) == 0
     summary = json.loads((tmp_path / "replay.json").read_text())
     assert summary["scenes"] == 1 and summary["steps"] == 247 and summary["planner"] == "constant-velocity"
     assert set(summary["validators"]) == {
