@@ -27,17 +27,6 @@ namespace Bcssn.Sim.Protocol
 
         private const int PreambleSize = 8;
 
-        private static readonly Dictionary<string, Func<WireReader, Message>> Readers = new Dictionary<string, Func<WireReader, Message>>
-        {
-            { "observation", Observation.Read },
-            { "map", MapMessage.Read },
-            { "hello", WorldHello.Read },
-            { "server_info", ServerInfo.Read },
-            { "action", ActionMessage.Read },
-            { "episode_end", EpisodeEnd.Read },
-            { "error", ErrorMessage.Read },
-        };
-
         /// <summary>Serialises <paramref name="message"/> to wire bytes.</summary>
         /// <exception cref="ProtocolException">NonFinite for a NaN/infinite number or array element; Invalid for a missing required field.</exception>
         public static byte[] Encode(Message message)
@@ -95,7 +84,7 @@ namespace Bcssn.Sim.Protocol
             List<WireArray> arrays = ReadArrays(header["arrays"], data, PreambleSize + headerLength);
             string type = header["type"] != null && header["type"].Type == JTokenType.String ? header["type"].Value<string>() : null;
             Func<WireReader, Message> read;
-            if (type == null || !Readers.TryGetValue(type, out read))
+            if (type == null || !Message.Readers.TryGetValue(type, out read))
                 throw new ProtocolException(ErrorCode.Malformed, "unknown message type '" + type + "'", "type");
             return read(new WireReader(body, "", arrays));
         }

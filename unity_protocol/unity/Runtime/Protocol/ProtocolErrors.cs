@@ -2,33 +2,6 @@ using System;
 
 namespace Bcssn.Sim.Protocol
 {
-    /// <summary>Why a message was refused; the wire spelling is snake_case (see <see cref="WireEnum"/>).</summary>
-    public enum ErrorCode
-    {
-        /// <summary>Not our framing, not JSON, or an unknown message type.</summary>
-        Malformed,
-        /// <summary>Larger than the receiver's limit.</summary>
-        Oversized,
-        /// <summary>A different protocol major version.</summary>
-        VersionMismatch,
-        /// <summary>Schema validation failed: missing field, wrong type, out of range.</summary>
-        Invalid,
-        /// <summary>NaN or infinity in a numeric field or an array.</summary>
-        NonFinite,
-        /// <summary>Observation before the handshake, or a world id that does not match the key.</summary>
-        UnknownWorld,
-        /// <summary>The planner needs a map and none was sent for this episode.</summary>
-        NoMap,
-        /// <summary>Another live session already holds this world id (since 1.1).</summary>
-        WorldExists,
-        /// <summary>The server failed; the world may retry.</summary>
-        Internal,
-        /// <summary>The planner raised, or returned a wrong shape or NaN, for this step's batch: brake (fallback).</summary>
-        PlannerFailed,
-        /// <summary>The planner overran the server's time budget for this step's batch: brake (fallback).</summary>
-        PlannerTimeout,
-    }
-
     /// <summary>A message that cannot be encoded or decoded: a code, a message and, when one field is to blame, its dotted path.</summary>
     public class ProtocolException : Exception
     {

@@ -36,6 +36,13 @@ namespace Bcssn.Sim.Protocol
             return token == null ? fallback : ToNumber(token, FieldPath(name));
         }
 
+        /// <summary>A number, or null when absent.</summary>
+        public double? OptionalNumber(string name)
+        {
+            JToken token = Optional(name);
+            return token == null ? (double?)null : ToNumber(token, FieldPath(name));
+        }
+
         /// <summary>A required integer.</summary>
         public long Integer(string name)
         {
@@ -102,6 +109,16 @@ namespace Bcssn.Sim.Protocol
             JArray items = OptionalList(name);
             for (int i = 0; items != null && i < items.Count; i++)
                 result.Add(read(Nested(items[i], FieldPath(name) + "." + i)));
+            return result;
+        }
+
+        /// <summary>A list of exactly <paramref name="count"/> nested objects (e.g. the 12 waypoints of a trajectory).</summary>
+        /// <exception cref="ProtocolException">Invalid, when the list is absent or has another length.</exception>
+        public List<T> Objects<T>(string name, Func<WireReader, T> read, int count)
+        {
+            List<T> result = Objects(name, read);
+            if (result.Count != count)
+                throw new ProtocolException(ErrorCode.Invalid, "expected " + count + " items, got " + result.Count, FieldPath(name));
             return result;
         }
 
@@ -173,6 +190,18 @@ namespace Bcssn.Sim.Protocol
             if (i < 0 || i >= arrays.Count)
                 throw new ProtocolException(ErrorCode.Malformed, "array reference " + i + " is not in the arrays table", FieldPath(name));
             return arrays[(int)i];
+        }
+
+        /// <summary>An array field of element type <paramref name="dtype"/> (array class <typeparamref name="T"/>); null when absent.</summary>
+        /// <exception cref="ProtocolException">Invalid, when the array has another element type.</exception>
+        public T OptionalArray<T>(string name, WireDType dtype) where T : WireArray
+        {
+            WireArray array = OptionalArray(name);
+            if (array == null) return null;
+            var typed = array as T;
+            if (typed == null)
+                throw new ProtocolException(ErrorCode.Invalid, name + " must be " + WireEnum.ToWire(dtype) + ", got " + WireEnum.ToWire(array.DType), FieldPath(name));
+            return typed;
         }
 
         /// <summary>A map from enum wire strings to counts; empty when absent.</summary>

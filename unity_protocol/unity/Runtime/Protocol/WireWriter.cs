@@ -41,6 +41,12 @@ namespace Bcssn.Sim.Protocol
             path.RemoveAt(path.Count - 1);
         }
 
+        /// <summary>A finite double, omitted when null.</summary>
+        public void OptionalNumber(string name, double? value)
+        {
+            if (value.HasValue) Number(name, value.Value);
+        }
+
         /// <summary>An integer.</summary>
         public void Integer(string name, long value)
         {
