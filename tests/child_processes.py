@@ -1,5 +1,6 @@
 """Finding the processes a test started, however deep: each test gives its command a marker in the
-environment, which every descendant inherits, and looks for it in /proc (Linux)."""
+environment, which every descendant inherits, and looks for it in /proc (Linux). And the ``demo`` command
+that tests start as a child."""
 
 from __future__ import annotations
 
@@ -10,7 +11,14 @@ import time
 import uuid
 from pathlib import Path
 
+from bcssn_sim.run.processes import cli_command
+
 MARKER = "BCSSN_TEST_PROCESS_MARKER"
+
+
+def demo_command(planner: str, scenario: str, episodes: int, *flags: str) -> list[str]:
+    """``bcssn-sim demo`` of ``episodes`` episodes of ``scenario`` driven by ``planner``, as a child process."""
+    return cli_command("demo", "--planner", planner, "--scenario", scenario, "--episodes", str(episodes), *flags)
 
 
 def marked_env() -> tuple[dict[str, str], str]:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import broken_planners
 import pytest
+from child_processes import demo_command
 from test_server import client, wait_until
 from test_unity_reference_client import straight_road, unity_world
 
@@ -152,21 +153,7 @@ def test_bcssn_sim_serve_with_a_failing_module_planner_logs_one_line(endpoint, t
 def test_the_mock_world_brakes_through_planner_failures_and_finishes_its_episode(tmp_path):
     """``demo`` with a planner that fails every 10th step: the world brakes on those steps, says how many."""
     result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "bcssn_sim.cli",
-            "demo",
-            "--planner",
-            "broken_planners:flaky",
-            "--episodes",
-            "1",
-            "--scenario",
-            "plain",
-            "--no-record",
-            "--json",
-            str(tmp_path / "m.json"),
-        ],
+        demo_command("broken_planners:flaky", "plain", 1, "--no-record", "--json", str(tmp_path / "m.json")),
         cwd=TESTS_DIR,
         capture_output=True,
         text=True,

@@ -5,36 +5,16 @@ import subprocess
 import sys
 from pathlib import Path
 
+from child_processes import demo_command
+
 from model.evaluation.result import EvalResult
 from server.recording import summarize_recording
 
 
 def test_a_demo_session_is_recorded_and_reads_back_with_the_worlds_metrics(tmp_path):
     rrd, metrics_path = tmp_path / "session.rrd", tmp_path / "metrics.json"
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "bcssn_sim.cli",
-            "demo",
-            "--planner",
-            "constant-velocity",
-            "--scenario",
-            "lead_brake",
-            "--episodes",
-            "2",
-            "--seed",
-            "3",
-            "--worlds",
-            "1",
-            "--record",
-            str(rrd),
-            "--json",
-            str(metrics_path),
-        ],
-        check=True,
-        timeout=240,
-    )
+    flags = ["--seed", "3", "--worlds", "1", "--record", str(rrd), "--json", str(metrics_path)]
+    subprocess.run(demo_command("constant-velocity", "lead_brake", 2, *flags), check=True, timeout=240)
     metrics = EvalResult.read(metrics_path)
     summary = summarize_recording(rrd)
     assert metrics.safety_layer is False and metrics.layer_replacements() is None  # the server said: no layer
@@ -59,9 +39,8 @@ def test_the_safety_layers_verdicts_are_recorded_and_read_back_as_the_worlds_int
     """Constant velocity into a braking lead car: the safety layer must step in, and the recording says
     how often and why, as many times as eval's JSON counts interventions."""
     rrd, metrics_path = tmp_path / "safety.rrd", tmp_path / "metrics.json"
-    demo = "demo --planner constant-velocity --safety --scenario lead_brake --episodes 1 --seed 3 --worlds 1"
-    command = [sys.executable, "-m", "bcssn_sim.cli", *demo.split(), "--record", str(rrd), "--json", str(metrics_path)]
-    subprocess.run(command, check=True, timeout=240)
+    flags = ["--safety", "--seed", "3", "--worlds", "1", "--record", str(rrd), "--json", str(metrics_path)]
+    subprocess.run(demo_command("constant-velocity", "lead_brake", 1, *flags), check=True, timeout=240)
     metrics = EvalResult.read(metrics_path)
     (episode,) = summarize_recording(rrd).episodes
     assert metrics.interventions_per_1000_miles is not None and metrics.safety_layer is True

@@ -12,9 +12,10 @@ import urllib.parse
 from pathlib import Path
 
 import pytest
-from child_processes import marked_env, processes_with, read_line_containing, wait_gone
+from child_processes import demo_command, marked_env, processes_with, read_line_containing, wait_gone
 from test_recording import record_episode
 
+from bcssn_sim.run.processes import cli_command
 from bridge.endpoints import free_port
 from server.recording import SessionRecorder, summarize_recording
 
@@ -22,10 +23,6 @@ RERUN_SCRIPT = Path(sys.executable).with_name("rerun")  # the wheel's CLI, as a 
 STARTUP_S = 120.0  # a loaded 2-core machine: waiting for a child, not timing it
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-
-
-def cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "bcssn_sim.cli", *args]
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +79,7 @@ def _interruptible() -> None:
 def start_replay_web(path: Path, env: dict[str, str], web_port: int) -> tuple[subprocess.Popen[str], str]:
     """``bcssn-sim replay PATH --web`` as a user runs it; the process and the URL it prints."""
     replay = subprocess.Popen(
-        cli("replay", str(path), "--web", "--web-port", str(web_port)),
+        cli_command("replay", str(path), "--web", "--web-port", str(web_port)),
         stdout=subprocess.PIPE,
         text=True,
         env=env,
@@ -111,7 +108,7 @@ def test_replay_web_prints_the_url_of_the_recording_and_leaves_no_viewer(recordi
 def test_serve_web_prints_its_ready_line_first_and_a_killed_server_leaves_no_viewer(tmp_path: Path) -> None:
     env, marker = marked_env()
     server = subprocess.Popen(
-        cli(
+        cli_command(
             "serve",
             "--planner",
             "constant-velocity",
@@ -142,22 +139,9 @@ def test_serve_web_prints_its_ready_line_first_and_a_killed_server_leaves_no_vie
 
 def test_demo_with_the_web_viewer_runs_and_leaves_no_viewer(tmp_path: Path) -> None:
     env, marker = marked_env()
+    flags = ["--worlds", "1", "--viewer", "web", "--record", str(tmp_path / "demo.rrd")]
     demo = subprocess.run(
-        cli(
-            "demo",
-            "--planner",
-            "constant-velocity",
-            "--scenario",
-            "lead_brake",
-            "--episodes",
-            "1",
-            "--worlds",
-            "1",
-            "--viewer",
-            "web",
-            "--record",
-            str(tmp_path / "demo.rrd"),
-        ),
+        demo_command("constant-velocity", "lead_brake", 1, *flags),
         capture_output=True,
         text=True,
         env=env,
@@ -182,7 +166,7 @@ def test_serve_with_a_viewer_that_cannot_start_says_so_and_exits(tmp_path: Path)
     env, _ = marked_env()
     env["RERUN_CLI_PATH"] = str(tmp_path / "no-such-rerun")
     serve = subprocess.run(
-        cli("serve", "--planner", "constant-velocity", "--viewer", "web", "--record", str(tmp_path / "x.rrd")),
+        cli_command("serve", "--planner", "constant-velocity", "--viewer", "web", "--record", str(tmp_path / "x.rrd")),
         capture_output=True,
         text=True,
         env=env,

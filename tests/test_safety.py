@@ -6,6 +6,7 @@ fast-follower episodes where the layer was rear-ended on 100 held-out miles."""
 from dataclasses import replace
 
 import numpy as np
+from child_processes import demo_command
 
 from model.evaluation.episodes import EpisodeMetrics
 from model.planners.base import Planner, PlanningInput
@@ -219,28 +220,11 @@ def test_the_server_says_in_each_action_what_the_layer_did(tmp_path):
 def test_demo_with_safety_counts_the_interventions_per_1000_miles(tmp_path):
     import json
     import subprocess
-    import sys
 
     path = tmp_path / "result.json"
+    flags = ["--safety", "--worlds", "1", "--no-record", "--json", str(path)]
     done = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "bcssn_sim.cli",
-            "demo",
-            "--planner",
-            "constant-velocity",
-            "--safety",
-            "--scenario",
-            "lead_brake",
-            "--episodes",
-            "2",
-            "--worlds",
-            "1",
-            "--no-record",
-            "--json",
-            str(path),
-        ],
+        demo_command("constant-velocity", "lead_brake", 2, *flags),
         capture_output=True,
         text=True,
         timeout=300,
