@@ -1,7 +1,6 @@
 """Urban Driver's regimes: the torch kinematic model against the numpy one, the unroll's gradients, and
 each regime lowering its own loss on a small mock-world recording."""
 
-import argparse
 import json
 import math
 from pathlib import Path
@@ -9,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import DataLoader, Dataset, Subset
+from train_cli import run_train, tiny_train_argv
 
-from bcssn_sim.cli.train import configure as configure_train
 from dynamics import VehicleState, unicycle_step
 from dynamics.kinematic_torch import UnicycleTensors, unicycle_step_torch
 from model.data.samples import FUTURE_NUM_FRAMES
@@ -22,7 +21,7 @@ from model.networks.checkpoint import save_checkpoint
 from model.planners.expert import ExpertPlanner
 from model.planners.learned import NetworkPlanner
 from model.training.config import REGIMES, TrainConfig
-from model.training.regimes import regime_loss, unroll, window_steps
+from model.training.regimes import BatchLoss, regime_loss, unroll, window_steps
 from world.ego import planned_speed_mps
 from world.lane_keeping import lane_keeping_response
 from world.loop import run_local_episode
@@ -48,6 +47,21 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def first_batch(recording: Path, steps: int, size: int = 8) -> dict[str, torch.Tensor]:
     dataset = VectorUnrollDataset(recording, steps)
     return next(iter(DataLoader(Subset(dataset, range(0, len(dataset), len(dataset) // size)), batch_size=size)))
+
+
+def train_batches(model: torch.nn.Module, loss_fn: BatchLoss, data: Dataset | list, batches: int, lr: float) -> None:
+    """``batches`` Adam steps of ``loss_fn``, on shuffled batches of 16 of ``data``, epoch after epoch."""
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    done = 0
+    while done < batches:
+        for batch in DataLoader(data, batch_size=16, shuffle=True, drop_last=True):
+            loss = loss_fn(model, batch, torch.device("cpu"))
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            done += 1
+            if done == batches:
+                return
 
 
 def test_torch_unicycle_matches_the_numpy_model_step_for_step() -> None:
@@ -170,15 +184,7 @@ def test_bc_perturb_learns_to_answer_the_lane_on_a_small_recording(recording: Pa
     loss_fn = regime_loss("bc-perturb", 1, (1.0, 30.0, 300.0))
     dataset = VectorUnrollDataset(recording, 1)
     items = [dataset[i] for i in range(len(dataset))]
-    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
-    step = 0
-    while step < 200:
-        for batch in DataLoader(items, batch_size=16, shuffle=True, drop_last=True):
-            loss = loss_fn(model, batch, torch.device("cpu"))
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            step += 1
+    train_batches(model, loss_fn, items, batches=200, lr=3e-3)
     checkpoint = tmp_path / "bc-perturb.safetensors"
     save_checkpoint(checkpoint, model, "vectorized", {})
     response = lane_keeping_response(NetworkPlanner(checkpoint, backend="torch"), episodes=3, seed=0)
@@ -192,45 +198,16 @@ def test_regime_is_required_with_the_vectorized_network_and_only_there(
         TrainConfig(network="vectorized", out_dir=tmp_path)
     with pytest.raises(ValueError, match="regime"):
         TrainConfig(network="bcssn", regime="bc", out_dir=tmp_path)
-    parser = argparse.ArgumentParser()
-    configure_train(parser)
-    args = parser.parse_args(["--model", "vectorized", "--data", "a", "--val", "b", "--out", str(tmp_path / "r")])
-    assert args.run(args) == 2
+    assert run_train(["--model", "vectorized", "--data", "a", "--val", "b", "--out", str(tmp_path / "r")]) == 2
     assert "--regime is required" in capsys.readouterr().out and not (tmp_path / "r").exists()
 
 
 def test_train_command_runs_a_regime_and_resumes(recording: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
-    parser = argparse.ArgumentParser()
-    configure_train(parser)
-    common = [
-        "--model",
-        "vectorized",
-        "--regime",
-        "urban-driver",
-        "--unroll-steps",
-        "3",
-        "--data",
-        str(recording),
-        "--val",
-        str(recording),
-        "--out",
-        str(out),
-        "--batch-size",
-        "8",
-        "--max-samples",
-        "16",
-        "--no-progress",
-        "--device",
-        "cpu",
-        "--set",
-        "dim=32",
-        "--set",
-        "heads=2",
-    ]
+    common = tiny_train_argv("vectorized", recording, out, "dim=32", "heads=2")
+    common += ["--regime", "urban-driver", "--unroll-steps", "3"]
     for extra in (["--epochs", "1"], ["--epochs", "2", "--resume"]):
-        args = parser.parse_args(common + extra)
-        assert args.run(args) == 0
+        assert run_train(common + extra) == 0
     log = [json.loads(line) for line in (out / "train_log.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in log] == [1, 2]
     document = json.loads((out / "best.json").read_text())
@@ -244,17 +221,7 @@ def plan_length_ratio_after_training(recording: Path, regime: str, batches: int,
     model = create_network("vectorized", **SMALL)
     loss_fn = regime_loss(regime, STEPS, (1.0, 30.0, 300.0), warm_start_steps=warm_start_steps)
     windows = VectorUnrollDataset(recording, window_steps(regime, STEPS))
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
-    done = 0
-    while done < batches:
-        for batch in DataLoader(windows, batch_size=16, shuffle=True, drop_last=True):
-            loss = loss_fn(model, batch, torch.device("cpu"))
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            done += 1
-            if done == batches:
-                break
+    train_batches(model, loss_fn, windows, batches, lr=1e-3)
     frames = next(iter(DataLoader(VectorUnrollDataset(recording, 1), batch_size=10_000)))
     model.eval()
     with torch.no_grad():

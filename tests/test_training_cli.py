@@ -1,49 +1,20 @@
 """``bcssn-sim train`` end to end on the real l5kit sample (EgoPlanningDataset), then resumed."""
 
-import argparse
 import json
 from pathlib import Path
 
 import pytest
+from train_cli import run_train, tiny_train_argv
 
-from bcssn_sim.cli.train import configure as configure_train
 from model.networks.checkpoint import read_checkpoint_info
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
-def run_train(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser()
-    configure_train(parser)
-    args = parser.parse_args(argv)
-    return args.run(args)
-
-
 def test_train_command_on_the_real_sample(l5kit_sample_path: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
-    common = [
-        "--model",
-        "bcssn",
-        "--data",
-        str(l5kit_sample_path),
-        "--val",
-        str(l5kit_sample_path),
-        "--out",
-        str(out),
-        "--batch-size",
-        "8",
-        "--max-samples",
-        "16",
-        "--no-progress",
-        "--device",
-        "cpu",
-        "--set",
-        "stage_depths=[1,1,1,1]",
-        "--set",
-        "stage_channels=[16,16,32,32]",
-        "--set",
-        "stage_heads=[1,1,2,2]",
-    ]
+    tiny = ("stage_depths=[1,1,1,1]", "stage_channels=[16,16,32,32]", "stage_heads=[1,1,2,2]")
+    common = tiny_train_argv("bcssn", l5kit_sample_path, out, *tiny)
     assert run_train(common + ["--epochs", "1"]) == 0
     assert run_train(common + ["--epochs", "2", "--resume"]) == 0  # extend the finished run by one epoch
     log = [json.loads(line) for line in (out / "train_log.jsonl").read_text().splitlines()]
