@@ -62,25 +62,13 @@ def test_observation_environment_is_per_scenario_and_seed():
 
 
 def test_the_result_aggregates_episodes_in_id_order_with_intervals():
+    def episode(episode_id: int, scenario: str, miles: float, front_side_rear: tuple[int, int, int], **rest):
+        collisions = dict(zip(CollisionType, front_side_rear, strict=True))
+        return EpisodeMetrics(episode_id=episode_id, scenario=scenario, miles=miles, collisions=collisions, **rest)
+
     episodes = [
-        EpisodeMetrics(
-            scenario="cut_in",
-            seed=1,
-            episode_id=1,
-            steps=50,
-            miles=1.5,
-            collisions={CollisionType.FRONT: 0, CollisionType.SIDE: 1, CollisionType.REAR: 0},
-            step_latency_ms=[4.0],
-        ),
-        EpisodeMetrics(
-            scenario="plain",
-            seed=0,
-            episode_id=0,
-            steps=100,
-            miles=0.5,
-            collisions={CollisionType.FRONT: 1, CollisionType.SIDE: 0, CollisionType.REAR: 2},
-            step_latency_ms=[1.0, 2.0, 3.0],
-        ),
+        episode(1, "cut_in", 1.5, (0, 1, 0), seed=1, steps=50, step_latency_ms=[4.0]),
+        episode(0, "plain", 0.5, (1, 0, 2), seed=0, steps=100, step_latency_ms=[1.0, 2.0, 3.0]),
     ]
     result = EvalResult.build("expert", RunSettings(scenario="all", seed=0, episodes_requested=2), episodes)
     assert [e.episode_id for e in result.episodes] == [0, 1]
