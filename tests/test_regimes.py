@@ -9,24 +9,19 @@ import numpy as np
 import pytest
 import torch
 from torch.utils.data import DataLoader, Dataset, Subset
-from train_cli import run_train, tiny_train_argv
+from train_cli import record_expert_episode, run_train, tiny_train_argv
 
 from dynamics import VehicleState, unicycle_step
 from dynamics.kinematic_torch import UnicycleTensors, unicycle_step_torch
 from model.data.samples import FUTURE_NUM_FRAMES
 from model.data.vector_dataset import VectorUnrollDataset
-from model.data.writer import ZarrEpisodeWriter
 from model.networks import create_network
 from model.networks.checkpoint import save_checkpoint
-from model.planners.expert import ExpertPlanner
 from model.planners.learned import NetworkPlanner
 from model.training.config import REGIMES, TrainConfig
 from model.training.regimes import BatchLoss, regime_loss, unroll, window_steps
 from world.ego import planned_speed_mps
 from world.lane_keeping import lane_keeping_response
-from world.loop import run_local_episode
-from world.recording import EpisodeRecorder
-from world.sim import MockWorld
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -37,11 +32,7 @@ STEPS = 4
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One expert episode of the mock world, recorded (with its pushes) through the project's recorder."""
-    path = tmp_path_factory.mktemp("rec") / "mock.zarr"
-    with ZarrEpisodeWriter(path) as writer:
-        run_local_episode(MockWorld(), ExpertPlanner(), "lead_brake", 3, hooks=EpisodeRecorder(writer))
-    return path
+    return record_expert_episode(tmp_path_factory.mktemp("rec") / "mock.zarr")
 
 
 def first_batch(recording: Path, steps: int, size: int = 8) -> dict[str, torch.Tensor]:

@@ -1,9 +1,23 @@
-"""``bcssn-sim train`` as the tests run it: parsed and run in this process, tiny and on the CPU."""
+"""``bcssn-sim train`` as the tests run it: parsed and run in this process, tiny and on the CPU; and a
+mock-world recording to train on."""
 
 import argparse
 from pathlib import Path
 
 from bcssn_sim.cli.train import configure
+from model.data.writer import ZarrEpisodeWriter
+from model.planners.expert import ExpertPlanner
+from world.loop import run_local_episode
+from world.recording import EpisodeRecorder
+from world.sim import MockWorld
+
+
+def record_expert_episode(path: Path) -> Path:
+    """One expert episode of the mock world (lead_brake, seed 3), recorded as an l5kit zarr at ``path`` (with its
+    pushes) through the project's recorder; ``path``."""
+    with ZarrEpisodeWriter(path) as writer:
+        run_local_episode(MockWorld(), ExpertPlanner(), "lead_brake", 3, hooks=EpisodeRecorder(writer))
+    return path
 
 
 def parse_train(argv: list[str]) -> argparse.Namespace:
