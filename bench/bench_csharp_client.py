@@ -15,6 +15,7 @@ steps of all rounds; the ratio's 95 % interval is a bootstrap over those steps.
 
 import argparse
 import json
+import os
 import subprocess
 import tempfile
 import time
@@ -101,7 +102,7 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory(prefix="bcssn-csharp-") as tmp:
         client = csharp.build_client(Path(tmp))
-        env = csharp.mono_environment()
+        env = csharp.mono_environment(os.environ)
         endpoint = free_endpoint()
         runs: dict[str, list[float]] = {"csharp": [], "python": []}
         per_round = []

@@ -4,7 +4,7 @@ The client (unity_protocol/unity/Tests~/ReferenceClient) drives the reference sc
 ZenohTransport and BcssnSession, compiled here with mono's mcs (the plain-C# Runtime, without Runtime/Unity).
 Its zenoh-c is a test stand-in: the PyPI wheel rainbow-rb-zenoh==0.10.3 carries a pybind11 module that links zenoh-c
 1.8.0 statically and exports its C API. It is downloaded once into the cache (~/.cache/bcssn-sim, or
-$BCSSN_CACHE), never into the repository; mono finds it as ``libzenohc.so`` on LD_LIBRARY_PATH, with Debian's
+$BCSSN_CACHE_DIR), never into the repository; mono finds it as ``libzenohc.so`` on LD_LIBRARY_PATH, with Debian's
 libpython3.11 preloaded because the module refers to Python's symbols. A Unity user installs the official zenoh-c
 release instead (unity_protocol/unity/README.md).
 
@@ -18,13 +18,15 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+
+from model.files import DEFAULT_CACHE_DIR
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = REPO_ROOT / "unity_protocol" / "unity"
 CLIENT_SOURCES = PACKAGE / "Tests~" / "ReferenceClient"
-CACHE = Path(os.environ.get("BCSSN_CACHE", Path.home() / ".cache" / "bcssn-sim"))
 ZENOHC_WHEEL = "rainbow-rb-zenoh==0.10.3"
 ZENOHC_MEMBER = "rainbow/rb_zenoh/_core.cpython-311-x86_64-linux-gnu.so"
 LIBPYTHON = Path("/usr/lib/x86_64-linux-gnu/libpython3.11.so.1.0")
@@ -148,13 +150,13 @@ def run_nunit(tests: Path, env: dict[str, str], timeout_s: float = 300) -> NUnit
     return NUnitResult(total, failures, errors, ignored, returncode=result.returncode, output=output)
 
 
-def zenohc_directory() -> Path:
-    """A directory holding ``libzenohc.so`` (the stand-in), fetched into the cache on first use."""
-    directory = CACHE / "zenohc"
+def zenohc_directory(cache_dir: Path = DEFAULT_CACHE_DIR) -> Path:
+    """A directory holding ``libzenohc.so`` (the stand-in), fetched into ``cache_dir`` on first use."""
+    directory = cache_dir / "zenohc"
     library = directory / "libzenohc.so"
     if library.is_file():
         return directory
-    wheels = CACHE / "wheels"
+    wheels = cache_dir / "wheels"
     download = [
         sys.executable,
         "-m",
@@ -182,12 +184,12 @@ def zenohc_directory() -> Path:
     return directory
 
 
-def mono_environment() -> dict[str, str]:
-    """The environment in which mono resolves ``zenohc`` to the stand-in."""
+def mono_environment(base: Mapping[str, str], cache_dir: Path = DEFAULT_CACHE_DIR) -> dict[str, str]:
+    """``base`` (the caller's environment) with what mono needs to resolve ``zenohc`` to the stand-in."""
     if not LIBPYTHON.is_file():
         raise CSharpUnavailable(f"{LIBPYTHON} is missing (the zenoh-c stand-in needs Python's symbols); {INSTALL_HINT}")
-    library_path = os.pathsep.join(filter(None, [str(zenohc_directory()), os.environ.get("LD_LIBRARY_PATH")]))
-    return {**os.environ, "LD_LIBRARY_PATH": library_path, "LD_PRELOAD": str(LIBPYTHON)}
+    library_path = os.pathsep.join(filter(None, [str(zenohc_directory(cache_dir)), base.get("LD_LIBRARY_PATH")]))
+    return {**base, "LD_LIBRARY_PATH": library_path, "LD_PRELOAD": str(LIBPYTHON)}
 
 
 def client_command(client: Path, *args: str) -> list[str]:

@@ -7,6 +7,10 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+DEFAULT_CACHE_DIR = Path.home() / ".cache" / "bcssn-sim"
+"""Where bcssn-sim keeps what it builds once and reuses (ONNX exports, the C# client's build, zenoh-c), unless
+its settings name another root (``BCSSN_CACHE_DIR``)."""
+
 
 def atomic_write(path: Path, data: bytes | str) -> None:
     """Write ``data`` (text as UTF-8) to ``path`` so readers see either the old file or the complete new one."""

@@ -1,14 +1,15 @@
-"""Server settings (pydantic-settings): ``BCSSN_*`` environment variables, and over them the flags of
-``bcssn-sim serve`` that were given (a flag left out leaves the environment's value, or the default here)."""
+"""The server's settings: a plain model that the server takes as an argument. ``bcssn_sim.settings`` fills it
+from ``BCSSN_*`` variables and ``serve``'s flags (generated from these fields), or from the settings file that
+``eval`` hands its server."""
 
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import Field
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, FilePath
 
-from bridge.endpoints import DEFAULT_ENDPOINT
+from bridge.endpoints import DEFAULT_ENDPOINT, check_endpoint
 from model.planners.registry import DEFAULT_PLANNER
+from model.planners.runtime import PlannerRuntime
 from unity_protocol.codec import DEFAULT_MAX_MESSAGE_BYTES
 
 READY_PREFIX = "bcssn-sim server on"
@@ -28,30 +29,48 @@ def ready_line_planner(line: str) -> str:
     raise ValueError(f"no planner= in the ready line {line!r}")
 
 
-class ServerSettings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="BCSSN_", extra="forbid")
+Endpoint = Annotated[str, AfterValidator(check_endpoint)]
 
-    listen: list[str] | None = Field(
+
+class ServerSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    listen: list[Endpoint] | None = Field(
         None,
         description=f"Zenoh endpoints the server listens on (default "
         f"{DEFAULT_ENDPOINT}; with connect or a zenoh_config: none of ours)",
     )
-    connect: list[str] = Field(
-        default_factory=list, description="join an existing Zenoh router network instead (the server becomes a peer)"
+    connect: list[Endpoint] = Field(
+        default_factory=list,
+        description="join an existing Zenoh router network instead (the server becomes a peer)",
+        json_schema_extra={"metavar": "ENDPOINT"},
     )
     planner: str = Field(DEFAULT_PLANNER, description="a planner name, plug-in or package.module:factory")
-    checkpoint: Path | None = None
-    safety: bool = Field(False, description="wrap the planner in the safety layer")
-    max_message_bytes: int = Field(DEFAULT_MAX_MESSAGE_BYTES, gt=0)
+    checkpoint: Path | None = Field(
+        None,
+        description="passed to the planner's factory: a learned planner's weights (for bcssn: the shipped "
+        "checkpoint by default), the .onnx file for onnx",
+    )
+    safety: bool = Field(
+        False,
+        description="check every plan for collisions and feasibility and replace failing ones by the expert's "
+        "in-lane braking fallback (the planner's name gets '+safety')",
+    )
+    reference_planner: str | None = Field(
+        None, description="also run this planner on every step and report ADE/FDE against it (e.g. expert)"
+    )
+    max_message_bytes: int = Field(DEFAULT_MAX_MESSAGE_BYTES, gt=0, description="largest message accepted, bytes")
     batch_window_ms: float = Field(1.0, ge=0, description="after the first request, wait this long for others to batch")
     planner_budget_ms: float = Field(
         2000.0, ge=0, description="a plan slower than this is answered planner_timeout; 0: no limit"
     )
     recording: bool = Field(True, description="record the session with Rerun")
     record: Path | None = Field(None, description="where to write the .rrd (default runs/<time>-<planner>.rrd)")
-    viewer: Literal["none", "spawn", "web"] = "none"
+    viewer: Literal["none", "spawn", "web"] = Field(
+        "none", description="show the session live: spawn a native viewer, serve a web viewer on 127.0.0.1, or none"
+    )
     server_id: str | None = Field(None, description="this server's id on the mesh (default: host-pid-random)")
-    zenoh_config: Path | None = Field(
+    zenoh_config: FilePath | None = Field(
         None,
         description="a Zenoh JSON5 config (TLS, user/password, ACL) that our "
         "mode, endpoints and scouting settings are laid over",
@@ -82,3 +101,13 @@ class ServerSettings(BaseSettings):
         where = self.connect or self.listen_endpoints or [f"the endpoints of {self.zenoh_config}"]
         line = f"{READY_PREFIX} {', '.join(where)} planner={planner} id={server_id}"
         return line + (f" recording={recording}" if recording is not None else "")
+
+
+class ServedSettings(BaseModel):
+    """What ``serve --settings FILE`` reads: a server's settings and its planner's runtime, as a parent process
+    (``eval``, ``demo``) hands them to the server it starts."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    server: ServerSettings
+    planner_runtime: PlannerRuntime

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from bcssn_sim import settings
 from bcssn_sim.cli import COMMANDS, build_parser
 
 BCSSN_SIM = Path(sys.executable).parent / "bcssn-sim"
@@ -70,12 +71,12 @@ def test_help_imports_no_heavy_library():
     assert done.stdout.split() == []
 
 
-@pytest.mark.parametrize("command", ["serve", "world"])
-def test_connect_is_the_same_repeatable_endpoint_list_everywhere(command):
+@pytest.mark.parametrize(("command", "dest"), [("serve", settings.SERVER.dest("connect")), ("world", "connect")])
+def test_connect_is_the_same_repeatable_endpoint_list_everywhere(command, dest):
     parser = build_parser()
-    assert parser.parse_args([command]).connect is None
+    assert getattr(parser.parse_args([command]), dest, None) is None
     args = parser.parse_args([command, "--connect", "tcp/127.0.0.1:1", "--connect", "tcp/127.0.0.1:2"])
-    assert args.connect == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"]
+    assert getattr(args, dest) == ["tcp/127.0.0.1:1", "tcp/127.0.0.1:2"]
 
 
 def test_python_dash_m_runs_the_same_cli():
@@ -100,25 +101,31 @@ def test_python_dash_m_runs_the_same_cli():
         ),
         (["lane-keeping", "--planner", "expert", "--episodes", "0"], "--episodes: 0 is not a positive integer"),
         (["lane-keeping", "--planner", "expert", "--seed", "-1"], "--seed: -1 is not a non-negative integer"),
-        (["eval", "--planner", "expert", "--seed", "-5"], "--seed: -5 is not a non-negative integer"),
+        (["eval", "--planner", "expert", "--seed", "-5"], "--seed: '-5': Input should be greater than or equal to 0"),
         (["world", "--seed", "-1"], "--seed: -1 is not a non-negative integer"),
         (["world", "--worlds", "0"], "--worlds: 0 is not a positive integer"),
         (["demo", "--episodes", "3", "--miles", "1"], "argument --miles: not allowed with argument --episodes"),
-        (["eval", "--miles", "0"], "--miles: 0 is not a finite number of miles above 0"),
-        (["eval", "--miles", "-3"], "--miles: -3 is not a finite number of miles above 0"),
-        (["eval", "--miles", "inf"], "--miles: inf is not a finite number of miles above 0"),
-        (["eval", "--miles", "1e400"], "--miles: 1e400 is not a finite number of miles above 0"),
-        (["eval", "--miles", "nan"], "--miles: nan is not a finite number of miles above 0"),
-        (["eval", "--miles", "ten"], "--miles: 'ten' is not a number of miles"),
-        (["eval", "--episodes", "0"], "--episodes: 0 is not a positive integer"),
-        (["eval", "--worlds", "0"], "--worlds: 0 is not a positive integer"),
-        (["demo", "--worlds", "257"], "--worlds: 257 is more than the 256 worlds one run starts"),
-        (["eval", "--world-processes", "0"], "--world-processes: 0 is not a positive integer"),
-        (["eval", "--planner-threads", "0"], "--planner-threads: 0 is not a positive integer"),
-        (["eval", "--planner-micro-batch", "0"], "--planner-micro-batch: 0 is not a positive integer"),
+        (["eval", "--miles", "0"], "--miles: '0': Input should be greater than 0"),
+        (["eval", "--miles", "-3"], "--miles: '-3': Input should be greater than 0"),
+        (["eval", "--miles", "inf"], "--miles: 'inf': Input should be a finite number"),
+        (["eval", "--miles", "1e400"], "--miles: '1e400': Input should be a finite number"),
+        (["eval", "--miles", "nan"], "--miles: 'nan': Input should be a finite number"),
+        (["eval", "--miles", "ten"], "--miles: 'ten': Input should be a valid number"),
+        (["eval", "--episodes", "0"], "--episodes: '0': Input should be greater than or equal to 1"),
+        (["eval", "--worlds", "0"], "--worlds: '0': Input should be greater than or equal to 1"),
+        (["demo", "--worlds", "257"], "--worlds: '257': Input should be less than or equal to 256"),
+        (["eval", "--world-processes", "0"], "--world-processes: '0': Input should be greater than or equal to 1"),
+        (["eval", "--planner-threads", "0"], "--planner-threads: '0': Input should be greater than or equal to 1"),
+        (
+            ["eval", "--planner-micro-batch", "0"],
+            "--planner-micro-batch: '0': Input should be greater than or equal to 1",
+        ),
         (["eval", "--planner-device", "tpu"], "--planner-device: 'tpu' is not a planner device"),
         (["report", "a.json", "--out", "t", "--paper", "nonsense"], "--paper: 'nonsense' is not ROW=FIGURES"),
-        (["serve", "--zenoh-config", "/nonexistent.json5"], "--zenoh-config: no such file: /nonexistent.json5"),
+        (
+            ["serve", "--zenoh-config", "/nonexistent.json5"],
+            "--zenoh-config: '/nonexistent.json5': Path does not point to a file",
+        ),
     ],
 )
 def test_careless_arguments_get_one_line_and_exit_2_before_anything_starts(argv, message, capsys):
@@ -129,12 +136,16 @@ def test_careless_arguments_get_one_line_and_exit_2_before_anything_starts(argv,
     assert message in capsys.readouterr().err
 
 
-def test_serve_with_a_setting_out_of_range_says_which_in_one_line(capsys):
+def test_serve_with_a_variable_out_of_range_says_which_in_one_line(capsys, monkeypatch):
     from bcssn_sim.cli import main
 
-    assert main(["serve", "--planner-budget-ms", "-1", "--no-record"]) == 2
+    monkeypatch.setenv("BCSSN_PLANNER_BUDGET_MS", "-1")
+    assert main(["serve", "--no-record"]) == 2
     err = capsys.readouterr().err
-    assert "bcssn-sim serve: planner_budget_ms: Input should be greater than or equal to 0" in err
+    assert (
+        "bcssn-sim serve: --planner-budget-ms (BCSSN_PLANNER_BUDGET_MS): Input should be greater than or equal to 0"
+        in err
+    )
     assert "Traceback" not in err
 
 

@@ -10,6 +10,7 @@ is killed, then the rejoin when it is back. Needs what test_unity_csharp.py need
 """
 
 import json
+import os
 import queue
 import subprocess
 import threading
@@ -48,7 +49,7 @@ def client(tmp_path_factory) -> tuple[Path, dict[str, str]]:
         if under_ci():
             pytest.fail(f"{exc}; CI must run the C# end-to-end tests")
         pytest.skip(str(exc))
-    environment = require_csharp(csharp.mono_environment)
+    environment = require_csharp(lambda: csharp.mono_environment(os.environ))
     # A 64 KiB nursery makes mono collect (and move young objects) every few steps: a delegate, closure or
     # buffer that zenoh-c still used after the GC could free or move it would crash these tests.
     return exe, {**environment, "MONO_GC_PARAMS": "nursery-size=64k"}

@@ -7,12 +7,11 @@ of that network instead of the router. ``--listen ENDPOINT`` is where a session 
 """
 
 import argparse
-import math
 from pathlib import Path
 
+from bcssn_sim.run.config import MAX_WORLDS
 from bridge.endpoints import check_endpoint
 from model.planners.registry import BUILTINS, DEFAULT_PLANNER
-from server.recording.viewer import VIEWERS  # the viewer module alone: no Rerun SDK for --help
 
 
 def zenoh_endpoint(text: str) -> str:
@@ -58,30 +57,6 @@ def world_count(text: str) -> int:
     if value > MAX_WORLDS:
         raise argparse.ArgumentTypeError(f"{value} is more than the {MAX_WORLDS} worlds one run starts")
     return value
-
-
-def positive_miles(text: str) -> float:
-    """argparse type of ``--miles``: a finite number above 0 (inf or 1e400 would never end a run)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of miles") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"{text} is not a finite number of miles above 0")
-    return value
-
-
-MAX_WORLDS = 256
-
-
-def planner_device_name(text: str) -> str:
-    """argparse type of ``--planner-device`` (whether this machine has it is the server's to say, at load)."""
-    from model.planners.base import check_device_name
-
-    try:
-        return check_device_name(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_connect_argument(parser: argparse.ArgumentParser, what: str) -> None:
@@ -130,18 +105,6 @@ def add_planner_arguments(parser: argparse.ArgumentParser, default: str | None =
         default=None if default is None else False,
         help="check every plan for collisions and feasibility and replace failing ones by the "
         "expert's in-lane braking fallback (the planner's name gets '+safety')",
-    )
-
-
-def add_recording_arguments(parser: argparse.ArgumentParser, viewer_default: str | None = "none") -> None:
-    """``--record``, ``--no-record`` and ``--viewer`` of the commands that run a server."""
-    parser.add_argument("--record", type=Path, help="Rerun recording path (default: runs/<time>-<planner>.rrd)")
-    parser.add_argument("--no-record", action="store_true", help="do not write a Rerun recording")
-    parser.add_argument(
-        "--viewer",
-        choices=VIEWERS,
-        default=viewer_default,
-        help="show the session live: spawn a native viewer, serve a web viewer on 127.0.0.1, or none (default none)",
     )
 
 

@@ -4,6 +4,7 @@ and run it against a running ``bcssn-sim serve``; what ``make csharp-client`` ru
 import argparse
 import sys
 
+from bcssn_sim import settings
 from bcssn_sim.cli.arguments import add_connect_argument
 
 HELP = "build the Unity package's C# reference client (mono) and run it against a running server"
@@ -16,6 +17,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     add_connect_argument(parser, "the server (the C# client takes exactly one)")
     parser.add_argument("--episodes", type=int, default=1, metavar="N")
+    settings.add_arguments(parser, settings.CACHE)
     parser.add_argument("client_args", nargs=argparse.REMAINDER, help="further client arguments, after --")
     parser.set_defaults(run=run)
 
@@ -23,16 +25,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import subprocess
 
-    from bridge.csharp_client import CACHE, CSharpUnavailable, build_client, client_command, mono_environment
+    from bridge.csharp_client import CSharpUnavailable, build_client, client_command, mono_environment
+
+    environ = settings.process_environment()
+    cache_dir = settings.from_arguments(settings.CACHE, args, environ=environ).cache_dir
 
     if args.connect is None or len(args.connect) != 1:
         print("bcssn-sim csharp-client: give the server's endpoint as one --connect ENDPOINT", file=sys.stderr)
         return 2
     extra = args.client_args[1:] if args.client_args[:1] == ["--"] else args.client_args
     try:
-        client = build_client(CACHE / "build")
+        client = build_client(cache_dir / "build")
         command = client_command(client, "--connect", args.connect[0], "--episodes", str(args.episodes), *extra)
-        return subprocess.run(command, env=mono_environment(), check=False).returncode
+        return subprocess.run(command, env=mono_environment(environ, cache_dir), check=False).returncode
     except CSharpUnavailable as exc:
         print(f"bcssn-sim csharp-client: {exc}", file=sys.stderr)
         return 1

@@ -2,33 +2,25 @@
 logged scenes (``--replay``)."""
 
 import argparse
-from pathlib import Path
 
-from bcssn_sim.cli.demo import add_closed_loop_arguments
+from bcssn_sim import settings
+from bcssn_sim.cli.demo import add_closed_loop_arguments, run_config
 
 HELP = "closed-loop evaluation of a planner over the scenario suite (demo's JSON plus ADE/FDE)"
+DEFAULT_EPISODES = 50
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    add_closed_loop_arguments(parser, default_episodes=50)
-    parser.add_argument(
-        "--replay",
-        type=Path,
-        default=None,
-        metavar="DATA",
-        help="l5kit's closed-loop protocol instead of the suite: replay the logged scenes of DATA (a "
-        "zarr or dataset directory) with the planner driving the ego; --json gets the replay "
-        "summary",
-    )
-    parser.add_argument(
-        "--scenes", default=":", metavar="A:B", help="with --replay: the scenes to replay (default all)"
-    )
+    add_closed_loop_arguments(parser, settings.RUN)
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from bcssn_sim.run.closed_loop import run_closed_loop, run_replay
 
-    if args.replay is not None:
-        return run_replay(args)
-    return run_closed_loop(args, reference_planner="expert")
+    config = run_config(args, settings.RUN, "eval")
+    if config is None:
+        return 2
+    if config.replay is not None:
+        return run_replay(config)
+    return run_closed_loop(config, reference_planner="expert", default_episodes=DEFAULT_EPISODES)

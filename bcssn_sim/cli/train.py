@@ -11,18 +11,11 @@ import os
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
-
-from model.training.config import REGIMES, TrainConfig
+from bcssn_sim import settings
+from model.training.config import TrainConfig
 from model.training.dagger import DAGGER_SEED
 
 HELP = "train a planner network on l5kit-format zarr data"
-
-_FIELDS = TrainConfig.model_fields
-
-
-def _default(name: str) -> Any:
-    return _FIELDS[name].default
 
 
 def _override(text: str) -> tuple[str, Any]:
@@ -37,52 +30,9 @@ def _override(text: str) -> tuple[str, Any]:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--model",
-        default=_default("network"),
-        help="network name (bcssn = bcssn_t, bcssn_s, resnet50, repvgg_a0, vit_tiny, vectorized)",
-    )
-    parser.add_argument(
-        "--regime",
-        choices=REGIMES,
-        default=None,
-        help="training regime of --model vectorized (Urban Driver's: bc, bc-perturb, ms-prediction, urban-driver)",
-    )
-    parser.add_argument(
-        "--unroll-steps",
-        type=int,
-        default=_default("unroll_steps"),
-        help="closed-loop steps of ms-prediction / urban-driver (0.1 s each)",
-    )
+    settings.add_arguments(parser, settings.TRAINING)
     parser.add_argument("--data", type=Path, required=True, help="training l5kit zarr")
     parser.add_argument("--val", type=Path, required=True, help="validation l5kit zarr")
-    parser.add_argument("--out", type=Path, required=True, help="run directory (checkpoints, resume state, log)")
-    parser.add_argument("--epochs", type=int, default=_default("epochs"))
-    parser.add_argument("--batch-size", type=int, default=_default("batch_size"), help="per process")
-    parser.add_argument("--lr", type=float, default=_default("lr"), help="peak learning rate (cosine decay)")
-    parser.add_argument("--weight-decay", type=float, default=_default("weight_decay"))
-    parser.add_argument("--warmup-epochs", type=float, default=_default("warmup_epochs"))
-    parser.add_argument("--patience", type=int, default=_default("patience"), help="early-stopping patience, epochs")
-    parser.add_argument(
-        "--loss-weights",
-        type=float,
-        nargs=3,
-        default=_default("loss_weights"),
-        metavar=("X", "Y", "YAW"),
-        help="weights of the x_m, y_m, yaw_rad squared errors (l5kit: 1 1 1)",
-    )
-    parser.add_argument("--seed", type=int, default=_default("seed"))
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last epoch")
-    parser.add_argument(
-        "--init-checkpoint",
-        type=Path,
-        default=None,
-        help="start from this checkpoint's weights (same network) instead of a random initialisation",
-    )
-    parser.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget (equal-budget comparisons)")
-    parser.add_argument("--max-samples", type=int, default=None, help="train on a seeded subset of N samples")
-    parser.add_argument("--num-workers", type=int, default=_default("num_workers"), help="DataLoader workers")
-    parser.add_argument("--device", default=_default("device"), help="auto | cpu | cuda")
     parser.add_argument(
         "--set",
         dest="overrides",
@@ -92,7 +42,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="override a network config field, e.g. --set stage_depths=[1,1,1,1] (repeatable)",
     )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     dagger = parser.add_argument_group("DAgger (raster networks; model.training.dagger)")
     dagger.add_argument(
         "--dagger-rounds",
@@ -116,7 +65,8 @@ def _datasets(config: TrainConfig, train_path: Path, val_path: Path) -> tuple[An
     if config.regime is None:
         from model.data.dataset import EgoPlanningDataset
 
-        return EgoPlanningDataset(train_path), EgoPlanningDataset(val_path)
+        rasters = config.raster_config()
+        return EgoPlanningDataset(train_path, rasters), EgoPlanningDataset(val_path, rasters)
     from model.data.vector_dataset import VectorUnrollDataset
     from model.training.regimes import window_steps
 
@@ -125,28 +75,9 @@ def _datasets(config: TrainConfig, train_path: Path, val_path: Path) -> tuple[An
 
 
 def _train_config(args: argparse.Namespace) -> TrainConfig:
-    return TrainConfig(
-        network=args.model,
-        network_overrides=dict(args.overrides),
-        out_dir=args.out,
-        epochs=args.epochs,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        weight_decay=args.weight_decay,
-        warmup_epochs=args.warmup_epochs,
-        patience=args.patience,
-        loss_weights=tuple(args.loss_weights),
-        seed=args.seed,
-        max_minutes=args.max_minutes,
-        max_samples=args.max_samples,
-        num_workers=args.num_workers,
-        device=args.device,
-        resume=args.resume,
-        init_checkpoint=args.init_checkpoint,
-        progress=not args.no_progress,
-        regime=args.regime,
-        unroll_steps=args.unroll_steps,
-    )
+    """The run's config: its flags over the ``BCSSN_TRAIN_*`` variables over the defaults."""
+    base = {"network_overrides": dict(args.overrides)}
+    return settings.from_arguments(settings.TRAINING, args, base, settings.process_environment())
 
 
 def run(args: argparse.Namespace) -> int:
@@ -155,8 +86,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         config = _train_config(args)
-    except ValidationError as exc:  # e.g. --model vectorized without --regime: one line, no traceback
-        print(f"bcssn-sim train: {'; '.join(error['msg'] for error in exc.errors())}")
+    except settings.SettingsError as exc:  # e.g. --model vectorized without --regime: one line, no traceback
+        print(f"bcssn-sim train: {exc}")
         return 2
     if args.dagger_rounds > 0:
         return _run_dagger(config, args)

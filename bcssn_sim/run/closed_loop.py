@@ -6,7 +6,6 @@ episode ids to whichever world is free (``model.evaluation.dispatch``), stop the
 ``EvalResult`` from the worlds' episode outcomes and the server's own figures (batching, ADE/FDE).
 """
 
-import argparse
 import functools
 import os
 import subprocess
@@ -20,6 +19,7 @@ from typing import TYPE_CHECKING, Any, ParamSpec
 
 from tqdm import tqdm
 
+from bcssn_sim.run.config import RunConfig
 from bcssn_sim.run.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
 from bcssn_sim.run.processes import ServerStartError, child_env, cli_command, serving
 from bridge.endpoints import free_endpoint
@@ -28,9 +28,8 @@ from model.evaluation.episodes import EpisodeMetrics
 from model.evaluation.result import Batching, EvalResult, ProgressiveResult, ResumeError, RunSettings
 from model.evaluation.table import format_table
 from model.files import CheckpointDigests
-from model.planners.base import PLANNER_DEVICE_ENV, PLANNER_MICRO_BATCH_ENV, PLANNER_THREADS_ENV
 from server.children import tied
-from server.settings import ready_line_planner
+from server.settings import ServedSettings, ready_line_planner
 
 if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run has ended
     from server.server import ServerStats
@@ -38,64 +37,40 @@ if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run h
 P = ParamSpec("P")
 
 
-def default_worlds(cpus: int | None = None) -> int:
-    """Two per core: a lockstep world waits while the server plans, so one per core leaves cores idle, and on
-    the 2-core machine 4 worlds in one process stepped faster than 1 or 16 (bench/bench_eval.py)."""
-    return min(64, 2 * (cpus or os.cpu_count() or 1))
+SETTINGS_FILE = "server-settings.json"
 
 
-def default_world_processes(worlds: int, cpus: int | None = None) -> int:
-    """One process per two cores (threads of one process share its interpreter lock), at most one per world."""
-    return max(1, min(worlds, (cpus or os.cpu_count() or 1) // 2))
-
-
-def default_planner_threads(world_processes: int, cpus: int | None = None) -> int:
-    """The cores the world processes leave (torch's default of all cores fights them and Zenoh's threads)."""
-    return max(1, (cpus or os.cpu_count() or 1) - world_processes)
-
-
-def server_command(
-    args: argparse.Namespace, endpoint: str, stats_path: Path, reference_planner: str | None
-) -> list[str]:
-    command = [
+def server_command(config: RunConfig, endpoint: str, scratch: Path, reference_planner: str | None = None) -> list[str]:
+    """``serve`` with this run's server settings and planner runtime, handed explicitly in a file in ``scratch``
+    (nothing through the environment), its figures written to ``scratch/server.json`` on exit."""
+    settings = ServedSettings(
+        server=config.server_settings(endpoint, reference_planner), planner_runtime=config.server_runtime()
+    )
+    (scratch / SETTINGS_FILE).write_text(settings.model_dump_json(indent=1))
+    return cli_command(
         "serve",
-        "--listen",
-        endpoint,
-        "--planner",
-        args.planner,
-        "--viewer",
-        args.viewer,
+        "--settings",
+        str(scratch / SETTINGS_FILE),
         "--stats-json",
-        str(stats_path),
+        str(scratch / "server.json"),
         "--log-level",
         "WARNING",
-    ]
-    if args.checkpoint:
-        command += ["--checkpoint", str(args.checkpoint)]
-    if args.safety:
-        command.append("--safety")
-    if args.no_record:
-        command.append("--no-record")
-    elif args.record:
-        command += ["--record", str(args.record)]
-    if reference_planner:
-        command += ["--reference-planner", reference_planner]
-    return cli_command(*command, *_zenoh_config(args))
+    )
 
 
-def world_command(args: argparse.Namespace, endpoint: str, worlds: int, process_index: int) -> list[str]:
+def world_command(config: RunConfig, endpoint: str, worlds: int, process_index: int) -> list[str]:
     command = [
         "world",
         "--connect",
         endpoint,
         "--scenario",
-        args.scenario,
+        config.scenario,
         "--seed",
-        str(args.seed),
+        str(config.seed),
         "--perception",
-        args.perception,
+        config.perception,
         "--ego-model",
-        args.ego_model,
+        config.ego_model,
         "--worlds",
         str(worlds),
         "--world-id",
@@ -103,48 +78,23 @@ def world_command(args: argparse.Namespace, endpoint: str, worlds: int, process_
         "--episodes-from-stdin",
         "--no-progress",
     ]
-    if args.record_zarr:
-        command += ["--record", str(args.record_zarr)]
-    return cli_command(*command, *_zenoh_config(args))
+    if config.record_zarr:
+        command += ["--record", str(config.record_zarr)]
+    return cli_command(*command, *_zenoh_config(config))
 
 
-def _zenoh_config(args: argparse.Namespace) -> list[str]:
-    return [] if args.zenoh_config is None else ["--zenoh-config", str(args.zenoh_config)]
+def _zenoh_config(config: RunConfig) -> list[str]:
+    return [] if config.zenoh_config is None else ["--zenoh-config", str(config.zenoh_config)]
 
 
-class RunConfig:
-    """The validated shape of a run: worlds, processes, planner threads and the episode target."""
+def episode_target(config: RunConfig, default_episodes: int) -> EpisodeTarget:
+    """The run's target; an unknown scenario fails here, not in every world."""
+    from world.scenarios import episode_spec  # the suite (and numpy) once a run starts, not for --help
 
-    def __init__(self, args: argparse.Namespace) -> None:
-        """Each flag's own range is its argparse type's (bcssn_sim.cli.arguments); here what needs several."""
-        from world.scenarios import episode_spec  # the suite (and numpy) once a run starts, not for --help
-
-        episode_spec(args.scenario, args.seed, 0)  # an unknown scenario fails here, not in every world
-        self.target = (
-            EpisodeTarget(miles=args.miles) if args.miles is not None else EpisodeTarget(episodes=args.episodes)
-        )
-        one_world = args.record_zarr is not None
-        self.worlds = args.worlds or (1 if one_world else default_worlds())
-        self.world_processes = min(self.worlds, args.world_processes or default_world_processes(self.worlds))
-        if one_world and self.worlds != 1:
-            raise ValueError("--record-zarr writes one zarr from one world: use --worlds 1")
-        self.planner_threads = args.planner_threads or default_planner_threads(self.world_processes)
-        self.planner_micro_batch = args.planner_micro_batch
-        self.planner_device = args.planner_device
-
-    def planner_env(self) -> dict[str, str]:
-        """The server's environment for its planner: threads, and the micro-batch and device where asked for."""
-        env = {"OMP_NUM_THREADS": str(self.planner_threads), PLANNER_THREADS_ENV: str(self.planner_threads)}
-        if self.planner_micro_batch is not None:
-            env[PLANNER_MICRO_BATCH_ENV] = str(self.planner_micro_batch)
-        if self.planner_device is not None:
-            env[PLANNER_DEVICE_ENV] = self.planner_device
-        return env
-
-    def slots(self) -> list[int]:
-        """Worlds per process, as even as possible."""
-        base, extra = divmod(self.worlds, self.world_processes)
-        return [base + (k < extra) for k in range(self.world_processes)]
+    episode_spec(config.scenario, config.seed, 0)
+    if config.miles is not None:
+        return EpisodeTarget(miles=config.miles)
+    return EpisodeTarget(episodes=config.episodes or default_episodes)
 
 
 def _server_start_failure_exits_2(run: Callable[P, int]) -> Callable[P, int]:
@@ -162,66 +112,68 @@ def _server_start_failure_exits_2(run: Callable[P, int]) -> Callable[P, int]:
 
 
 @_server_start_failure_exits_2
-def run_replay(args: argparse.Namespace) -> int:
+def run_replay(config: RunConfig) -> int:
     """``eval --replay``: a server and one replay world (``world --replay``) as two processes over Zenoh."""
-    endpoint = args.listen or free_endpoint()
+    endpoint = config.listen or free_endpoint()
     with tempfile.TemporaryDirectory(prefix="bcssn-replay-") as tmp:
-        with serving(server_command(args, endpoint, Path(tmp) / "server.json", None)):
+        with serving(server_command(config, endpoint, Path(tmp))):
             command = [
                 "world",
                 "--connect",
                 endpoint,
                 "--replay",
-                str(args.replay),
+                str(config.replay),
                 "--scenes",
-                args.scenes,
+                config.scenes,
                 "--no-progress",
-                *_zenoh_config(args),
+                *_zenoh_config(config),
             ]
-            if args.json:
-                command += ["--json", str(args.json)]
+            if config.json_path:
+                command += ["--json", str(config.json_path)]
             return subprocess.run(tied(cli_command(*command)), env=child_env()).returncode
 
 
 @_server_start_failure_exits_2
-def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> int:
-    """Run the episodes; print the table; write ``args.json``. Non-zero when episodes are missing."""
+def run_closed_loop(config: RunConfig, reference_planner: str | None, default_episodes: int) -> int:
+    """Run the episodes; print the table; write the result to ``config.result_path``. Non-zero when episodes
+    are missing."""
     from model.planners.registry import PlannerLoadError, find_planner
 
     try:
-        find_planner(args.planner)  # an unknown name fails here, not as a server that never starts
-        config = RunConfig(args)
+        find_planner(config.server.planner)  # an unknown name fails here, not as a server that never starts
+        target = episode_target(config, default_episodes)
         run = RunSettings(
-            scenario=args.scenario,
-            seed=args.seed,
-            episodes_requested=config.target.episodes,
-            miles_target=config.target.miles,
-            worlds=config.worlds,
-            world_processes=config.world_processes,
-            ego_model=args.ego_model,
-            perception=args.perception,
+            scenario=config.scenario,
+            seed=config.seed,
+            episodes_requested=target.episodes,
+            miles_target=target.miles,
+            worlds=config.world_count,
+            world_processes=config.process_count,
+            ego_model=config.ego_model,
+            perception=config.perception,
         )
-        earlier = _earlier_part(args)
+        earlier = _earlier_part(config)
         finished = [] if earlier is None else earlier.finished_prefix()
         if earlier is not None:
             earlier.check_same_episodes(run)
-            _check_keeps_every_episode(finished, config.target)
+            _check_keeps_every_episode(finished, target)
     except (PlannerLoadError, ValueError) as exc:  # ResumeError is one
         print(f"bcssn-sim: {exc}", file=sys.stderr)
         return 2
-    json_path = args.json or args.resume
-    label = args.label or (earlier.label if earlier else None)
-    endpoint = args.listen or free_endpoint()
+    json_path = config.result_path
+    label = config.label or (earlier.label if earlier else None)
+    endpoint = config.listen or free_endpoint()
     started = time.perf_counter()
-    checkpoint = None if args.checkpoint is None else str(args.checkpoint)
+    checkpoint = None if config.server.checkpoint is None else str(config.server.checkpoint)
     resumed_at = [] if earlier is None else [*earlier.resumed_at, len(finished)]
     with tempfile.TemporaryDirectory(prefix="bcssn-run-") as tmp:
         stats_path = Path(tmp) / "server.json"
-        server_env = child_env(**config.planner_env())
-        with serving(server_command(args, endpoint, stats_path, reference_planner), server_env) as ready:
+        # OMP_NUM_THREADS is torch's own knob (its inter-op pools), set for the child before torch loads
+        server_env = child_env(OMP_NUM_THREADS=str(config.server_runtime().threads))
+        with serving(server_command(config, endpoint, Path(tmp), reference_planner), server_env) as ready:
             planner = ready_line_planner(ready)  # the server's name for it (e.g. "bcssn+safety")
             # hashed once the server has loaded it: a missing file is the server's error, said in its own words
-            digests = CheckpointDigests.of(args.checkpoint)
+            digests = CheckpointDigests.of(config.server.checkpoint)
             if earlier is not None:
                 try:
                     earlier.check_same_planner(planner, checkpoint, digests)
@@ -246,7 +198,7 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
                     finished=finished,
                 )
             )
-            outcome = _run_worlds(args, config, endpoint, partial, finished)
+            outcome = _run_worlds(config, target, endpoint, partial, finished)
         wall_s = time.perf_counter() - started
         stats = _server_stats(stats_path)
     result = EvalResult.build(
@@ -274,24 +226,22 @@ def run_closed_loop(args: argparse.Namespace, reference_planner: str | None) -> 
     if not outcome.target_met:
         print(
             f"bcssn-sim: the run is incomplete: episodes {outcome.missing} are missing"
-            + ("" if config.target.miles is None else f"; {result.miles:.2f} of {config.target.miles} miles"),
+            + ("" if target.miles is None else f"; {result.miles:.2f} of {target.miles} miles"),
             file=sys.stderr,
         )
         return 1
     return 0
 
 
-def _earlier_part(args: argparse.Namespace) -> EvalResult | None:
+def _earlier_part(config: RunConfig) -> EvalResult | None:
     """The result ``--resume`` names (None without it); a file that is not one is a ValueError in one line."""
-    if args.resume is None:
+    if config.resume is None:
         return None
-    if args.json is not None and args.json != args.resume:
-        raise ValueError("--resume writes the result it goes on from: leave out --json, or give it the same path")
     try:
-        return EvalResult.read(args.resume)
+        return EvalResult.read(config.resume)
     except (OSError, ValueError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"--resume {args.resume}: not an eval result ({first})") from None
+        raise ValueError(f"--resume {config.resume}: not an eval result ({first})") from None
 
 
 def _check_keeps_every_episode(finished: list[EpisodeMetrics], target: EpisodeTarget) -> None:
@@ -361,8 +311,8 @@ def _figures_of_every_part(
 
 
 def _run_worlds(
-    args: argparse.Namespace,
     config: RunConfig,
+    target: EpisodeTarget,
     endpoint: str,
     partial: ProgressiveResult | None,
     finished: list[EpisodeMetrics],
@@ -370,7 +320,7 @@ def _run_worlds(
     world_env = child_env(OMP_NUM_THREADS="1")
     processes = [
         subprocess.Popen(
-            tied(world_command(args, endpoint, n, k)),
+            tied(world_command(config, endpoint, n, k)),
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -378,10 +328,10 @@ def _run_worlds(
         )
         for k, n in enumerate(config.slots())
     ]
-    total = config.target.episodes
+    total = target.episodes
     bar = tqdm(
-        total=total if total is not None else config.target.miles,
-        initial=len(finished) if total is not None else min(sum(m.miles for m in finished), config.target.miles or 0),
+        total=total if total is not None else target.miles,
+        initial=len(finished) if total is not None else min(sum(m.miles for m in finished), target.miles or 0),
         unit="episode" if total else "mi",
         bar_format=None if total else "{l_bar}{bar}| {n:.2f}/{total:.2f} mi [{elapsed}]",
     )
@@ -392,7 +342,7 @@ def _run_worlds(
             partial.add(metrics)
 
     try:
-        return Dispatcher(processes, config.slots(), config.target, progress, finished).run()
+        return Dispatcher(processes, config.slots(), target, progress, finished).run()
     finally:
         bar.close()
         for process in processes:
