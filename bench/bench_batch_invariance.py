@@ -5,13 +5,12 @@ of 2, 4, 8 and 16, for each backend; prints the largest difference and how many 
 With ``--threads 1,2`` it also compares ONNX Runtime's plans with each intra-op thread count against the first
 (batches of 1 and 4): whether a run that changed ``--planner-threads`` midway could have changed an outcome.
 
-    BCSSN_PLANNER_THREADS=1 python bench/bench_batch_invariance.py --json out/bench_batch_invariance.json
+    python bench/bench_batch_invariance.py --planner-threads 1 --json out/bench_batch_invariance.json
     python bench/bench_batch_invariance.py --checkpoint CKPT --threads 1,2
 """
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -19,8 +18,9 @@ import numpy as np
 
 from bridge.convert import road_map_from_message
 from model.files import atomic_write
-from model.planners.base import PLANNER_THREADS_ENV, planning_input
+from model.planners.base import planning_input
 from model.planners.learned import NetworkPlanner
+from model.planners.runtime import PlannerRuntime
 from world.loop import LOCAL_WORLD_ID
 from world.scenarios import episode_spec
 from world.sim import MockWorld
@@ -58,8 +58,7 @@ def thread_rows(checkpoint: Path | None, inputs: list, threads: list[int]) -> li
     """ONNX Runtime's plans with each thread count against those with ``threads[0]``, batch by batch."""
     plans: dict[int, dict[int, np.ndarray]] = {}
     for count in threads:
-        os.environ[PLANNER_THREADS_ENV] = str(count)  # read when the session is made
-        planner = NetworkPlanner(checkpoint, backend="onnxruntime")
+        planner = NetworkPlanner(checkpoint, backend="onnxruntime", runtime=PlannerRuntime(threads=count))
         plans[count] = {batch: _in_batches(planner, inputs, batch) for batch in (1, 4)}
     return [
         _difference_row(
@@ -82,10 +81,14 @@ def main() -> int:
     parser.add_argument("--inputs", type=int, default=16)
     parser.add_argument("--json", type=Path)
     parser.add_argument("--threads", help="e.g. 1,2: also compare ONNX Runtime's plans across these thread counts")
+    parser.add_argument(
+        "--planner-threads", type=int, default=None, help="intra-op threads of the batch rows (default: all cores)"
+    )
     args = parser.parse_args()
     rows, inputs = [], None
+    runtime = PlannerRuntime(threads=args.planner_threads)
     for backend in ("onnxruntime", "torch"):
-        planner = NetworkPlanner(args.checkpoint, backend=backend)
+        planner = NetworkPlanner(args.checkpoint, backend=backend, runtime=runtime)
         inputs = inputs or suite_inputs(planner, args.inputs)
         single = _in_batches(planner, inputs, 1)
         for batch in (2, 4, 8, 16):

@@ -142,7 +142,6 @@ def closed_loop(endpoint: str, worlds: int, processes: int, seconds: float, warm
 def forward_ceiling(planner_name: str, batch: int, seconds: float, threads: int) -> float:
     """planner.plan calls per second times the batch, with ``threads`` intra-op threads: inputs from the
     suite's first frames."""
-    os.environ["BCSSN_PLANNER_THREADS"] = str(threads)  # what the server's planner reads
     from bridge.convert import road_map_from_message
     from model.planners.base import planning_input
     from model.planners.registry import make_planner
@@ -150,7 +149,14 @@ def forward_ceiling(planner_name: str, batch: int, seconds: float, threads: int)
     from world.scenarios import episode_spec
     from world.sim import MockWorld
 
-    planner, world, inputs = make_planner(planner_name), MockWorld(), []
+    try:
+        from model.planners.runtime import PlannerRuntime
+
+        planner = make_planner(planner_name, runtime=PlannerRuntime(threads=threads))
+    except ImportError:  # a baseline tree from before PlannerRuntime reads its threads from the environment
+        os.environ["BCSSN_PLANNER_THREADS"] = str(threads)
+        planner = make_planner(planner_name)
+    world, inputs = MockWorld(), []
     for i in range(batch):
         world.reset(*episode_spec("all", 0, i), i)
         inputs.append(planning_input(planner, world.scene(), road_map_from_message(world.map_message(LOCAL_WORLD_ID))))
@@ -166,7 +172,7 @@ def measure_row(planner: str, worlds: int, args: argparse.Namespace, threads: in
     """One planner and world count on this tree's code: a server, its worlds, and the forward ceiling; the
     server's planner threads ``threads`` (None: what eval sets, the cores the world processes leave)."""
     try:
-        from bcssn_sim.run.closed_loop import default_planner_threads, default_world_processes
+        from bcssn_sim.run.config import default_planner_threads, default_world_processes
         from bcssn_sim.run.processes import child_env, cli_command, serving
         from bridge.endpoints import free_endpoint
     except ImportError:  # a baseline tree from before the run package
@@ -199,13 +205,17 @@ def measure_row(planner: str, worlds: int, args: argparse.Namespace, threads: in
 
 
 def _micro_batch() -> int | None:
-    """The rasters per forward call of a network planner, as the server's planner and the ceiling's read it (the
-    same environment, the same planner class, so the same chunking); None: a tree from before micro-batching."""
+    """The rasters per forward call of a network planner: the default PlannerRuntime's, which the ceiling's planner
+    and the server's (given no micro-batch setting) take; None: a tree from before micro-batching."""
     try:
-        from model.planners.base import planner_micro_batch
-    except ImportError:
-        return None
-    return planner_micro_batch()
+        from model.planners.runtime import PlannerRuntime
+    except ImportError:  # a tree from before PlannerRuntime: the environment variable
+        try:
+            from model.planners.base import planner_micro_batch  # type: ignore[attr-defined]
+        except ImportError:
+            return None
+        return planner_micro_batch()
+    return PlannerRuntime().micro_batch
 
 
 def measure_in_tree(tree: Path, planner: str, worlds: int, args: argparse.Namespace) -> dict:

@@ -1,5 +1,5 @@
 """A raster network's time per sample on ONNX Runtime (the CPU default) when a batch of B rasters runs whole
-against in forward calls of K: the figures behind model.planners.base.DEFAULT_MICRO_BATCH. Every chunk size
+against in forward calls of K: the figures behind model.planners.runtime.DEFAULT_MICRO_BATCH. Every chunk size
 of one batch size is timed in turn, round-robin, so all of them see the same machine load; the rasters are
 random (the time of a dense network does not depend on its input).
 
@@ -17,8 +17,10 @@ from tqdm import tqdm
 
 from model.files import atomic_write
 from model.networks import load_checkpoint, prepare_for_inference
-from model.planners.learned import cached_onnx_export, default_checkpoint_path
+from model.networks.onnx_export import cached_onnx_export
+from model.planners.learned import default_checkpoint_path
 from model.planners.onnx import Forward, onnx_forward
+from model.planners.runtime import DEFAULT_RUNTIME
 from unity_protocol.messages import RASTER_SHAPE
 
 
@@ -38,7 +40,7 @@ def main() -> int:
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     model, info = load_checkpoint(args.checkpoint, "cpu")
-    path = cached_onnx_export(prepare_for_inference(model), info.network, args.checkpoint)
+    path = cached_onnx_export(prepare_for_inference(model), info, args.checkpoint, DEFAULT_RUNTIME.cache_dir)
     rng = np.random.default_rng(0)
     rows = []
     for batch in (int(b) for b in args.batch_sizes.split(",")):

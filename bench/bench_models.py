@@ -30,7 +30,7 @@ import torch
 from torch import nn
 
 from model.networks import count_flops, count_parameters, create_network, list_networks, prepare_for_inference
-from model.training.export import INPUT_NAME, OUTPUT_NAME, export_onnx
+from model.networks.onnx_export import INPUT_NAME, OUTPUT_NAME, export_onnx
 
 BASE_SETUPS = ("eager", "fused", "channels_last", "onnxruntime")
 REFERENCE = "resnet50"

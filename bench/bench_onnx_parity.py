@@ -97,13 +97,13 @@ def main() -> int:
 
     from model.files import atomic_write
     from model.networks import load_checkpoint
+    from model.networks.onnx_export import checkpoint_metadata, export_onnx
     from model.planners.learned import NetworkPlanner, default_checkpoint_path
     from model.planners.registry import make_planner
-    from model.training.export import export_onnx
 
     with tempfile.TemporaryDirectory() as directory:
         model, info = load_checkpoint(default_checkpoint_path())
-        path = export_onnx(model, Path(directory) / "bcssn.onnx", {"network": info.network})
+        path = export_onnx(model, Path(directory) / "bcssn.onnx", checkpoint_metadata(info))
         planners = {
             "bcssn": make_planner("bcssn"),
             "bcssn-onnxruntime-backend": NetworkPlanner(default_checkpoint_path(), backend="onnxruntime"),

@@ -44,9 +44,10 @@ outlines. Two styles (``RasterConfig.style``):
   l5kit's colours.
 """
 
-from collections.abc import Collection
+import warnings
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal, get_args
 
 import cv2
 import numpy as np
@@ -97,6 +98,10 @@ _CV2_SCALE = float(1 << _CV2_SHIFT)
 _CV2_AA_GROWTH_PX = 0.65
 
 
+RasterStyleName = Literal["l5kit", "bcssn"]
+RASTER_STYLE_NAMES: tuple[str, ...] = get_args(RasterStyleName)
+
+
 @dataclass(frozen=True)
 class RasterConfig:
     """Raster geometry and drawing style. ``ego_center`` is (from the left, from the bottom) as fractions of the
@@ -105,7 +110,7 @@ class RasterConfig:
     size_px: int = 224
     pixel_size_m: float = 0.5
     ego_center: tuple[float, float] = (0.25, 0.5)
-    style: Literal["l5kit", "bcssn"] = "bcssn"
+    style: RasterStyleName = "bcssn"
 
     @property
     def radius_m(self) -> float:
@@ -118,6 +123,45 @@ class RasterConfig:
 
 DEFAULT_CONFIG = RasterConfig()
 L5KIT_CONFIG = RasterConfig(style="l5kit")
+
+
+def raster_spec(config: RasterConfig) -> dict[str, Any]:
+    """``config`` as JSON values, as a checkpoint records the rasters its network was trained on."""
+    return {
+        "channels": list(CHANNEL_NAMES),
+        "size_px": [config.size_px, config.size_px],
+        "pixel_size_m": config.pixel_size_m,
+        "ego_center": list(config.ego_center),
+        "style": config.style,
+    }
+
+
+def raster_config_from_spec(spec: Mapping[str, Any], origin: str) -> RasterConfig:
+    """The RasterConfig ``raster_spec`` wrote. A spec without a style (written before styles were recorded)
+    is read in the default style, with a warning that names ``origin``; a spec of other channels, a
+    non-square raster or an unknown style is an error."""
+    if list(spec.get("channels", CHANNEL_NAMES)) != list(CHANNEL_NAMES):
+        raise ValueError(f"{origin}: raster channels {spec['channels']}, this rasterizer draws {list(CHANNEL_NAMES)}")
+    height, width = spec.get("size_px", (DEFAULT_CONFIG.size_px, DEFAULT_CONFIG.size_px))
+    if height != width:
+        raise ValueError(f"{origin}: a {height} x {width} raster; this rasterizer draws square ones")
+    style = spec.get("style")
+    if style is None:
+        style = DEFAULT_CONFIG.style
+        warnings.warn(
+            f"{origin} does not record its raster style (written before styles were, or by another tool): read "
+            f"as the default style {style!r}",
+            stacklevel=2,
+        )
+    if style not in RASTER_STYLE_NAMES:
+        raise ValueError(f"{origin}: unknown raster style {style!r}; known: {', '.join(RASTER_STYLE_NAMES)}")
+    center = spec.get("ego_center", DEFAULT_CONFIG.ego_center)
+    return RasterConfig(
+        size_px=int(height),
+        pixel_size_m=float(spec.get("pixel_size_m", DEFAULT_CONFIG.pixel_size_m)),
+        ego_center=(float(center[0]), float(center[1])),
+        style=style,
+    )
 
 
 def raster_from_ego(config: RasterConfig = DEFAULT_CONFIG) -> np.ndarray:

@@ -31,7 +31,7 @@ from pydantic import BaseModel
 
 from bridge.convert import road_map_from_message
 from bridge.session import open_session
-from model.planners.base import Planner
+from model.planners.base import Planner, planner_raster_config
 from model.raster import rasterize
 from model.scene import RoadMap
 from server.outbox import Outbox
@@ -489,7 +489,11 @@ class Server:
             self._safety_checks[check] += 1
         if self.recorder is not None:
             # No raster when the planner needed none: the recorder's worker renders it, as the planner would have.
-            raster = result.raster if result.raster is not None else partial(rasterize, result.scene, pending.road_map)
+            raster = (
+                result.raster
+                if result.raster is not None
+                else partial(rasterize, result.scene, pending.road_map, planner_raster_config(self.planner))
+            )
             self.recorder.log_step(pending.observation, result.action, raster, result.forces_n)
 
     # errors ----------------------------------------------------------------------------------------

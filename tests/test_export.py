@@ -13,7 +13,7 @@ import torch
 from bcssn_sim.cli.export import configure as configure_export
 from model.networks import create_network
 from model.networks.checkpoint import save_checkpoint
-from model.training.export import export_onnx, onnx_max_abs_error
+from model.networks.onnx_export import export_onnx, onnx_max_abs_error
 
 # 64x64 variants for the baselines' export mechanics; BCSSN is exported at its real size.
 SMALL = {
@@ -72,7 +72,7 @@ def test_export_does_not_warn_about_torchvision_operators(tmp_path: Path) -> Non
     `eval` user's terminal. Its own process: the exporter registers operators (and logs) once per process."""
     script = (
         "import sys; from pathlib import Path; from model.networks import create_network; "
-        "from model.training.export import export_onnx; "
+        "from model.networks.onnx_export import export_onnx; "
         f"export_onnx(create_network('vit_tiny', **{SMALL['vit_tiny']!r}).eval(), Path(sys.argv[1]), {{}}, 64)"
     )
     done = subprocess.run(

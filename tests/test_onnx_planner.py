@@ -8,19 +8,19 @@ import numpy as np
 import onnx
 import pytest
 from onnx import TensorProto, helper, numpy_helper
+from pydantic import ValidationError
 from test_planners import ROUTE_MAP, _scene
 
-from model.planners.base import (
-    PLANNER_MICRO_BATCH_ENV,
-    PLANNER_SPINNING_ENV,
-    PlanningInput,
-    planner_micro_batch,
-    planning_input,
-)
+from model.planners.base import PlanningInput, planning_input
 from model.planners.onnx import OnnxRasterPlanner, OnnxSignatureError, cpu_session_options
 from model.planners.registry import make_planner
+from model.planners.runtime import PlannerRuntime
 
-pytestmark = pytest.mark.usefixtures("one_thread")
+pytestmark = [
+    pytest.mark.usefixtures("one_thread"),
+    # the hand-built models carry no metadata: read in the default raster style, with a warning (tested below)
+    pytest.mark.filterwarnings("ignore:.*does not record its raster style"),
+]
 
 RASTER = (224, 224, 5)
 
@@ -83,6 +83,15 @@ def test_the_36_outputs_are_x_y_yaw_per_waypoint_and_the_batch_is_one_run(tmp_pa
     assert planner.name == "onnx:flat"
 
 
+def test_a_model_without_our_metadata_is_served_default_rasters_with_a_warning(tmp_path):
+    from model.planners.base import planner_raster_config
+    from model.raster import DEFAULT_CONFIG
+
+    with pytest.warns(UserWarning, match=r"foreign\.onnx does not record its raster style"):
+        planner = OnnxRasterPlanner(tiny_model(tmp_path / "foreign.onnx"))
+    assert planner_raster_config(planner) == DEFAULT_CONFIG
+
+
 def test_a_fixed_batch_model_is_run_in_chunks_padded_at_the_end(tmp_path):
     planner = OnnxRasterPlanner(
         tiny_model(tmp_path / "fixed.onnx", input_shape=(2, 5, 224, 224), output_shape=(2, 12, 3))
@@ -92,35 +101,27 @@ def test_a_fixed_batch_model_is_run_in_chunks_padded_at_the_end(tmp_path):
     np.testing.assert_allclose(plans[:, 0, 0], [3.75, 7.5, 11.25], rtol=1e-6)
 
 
-@pytest.mark.parametrize("micro_batch", ["1", "2", "4", "9"])
-def test_a_batch_runs_in_micro_batches_in_order_and_whole(tmp_path, monkeypatch, micro_batch):
-    monkeypatch.setenv(PLANNER_MICRO_BATCH_ENV, micro_batch)
-    planner = OnnxRasterPlanner(tiny_model(tmp_path / "dynamic.onnx"))
+@pytest.mark.parametrize("micro_batch", [1, 2, 4, 9])
+def test_a_batch_runs_in_micro_batches_in_order_and_whole(tmp_path, micro_batch):
+    planner = OnnxRasterPlanner(tiny_model(tmp_path / "dynamic.onnx"), PlannerRuntime(micro_batch=micro_batch))
     values = [0.25 * k for k in range(5)]  # exact in float32; 5 is no multiple of 2 or 4: a partial last chunk
     plans = planner.plan(batch_of([np.full(RASTER, value, np.float32) for value in values]))
     np.testing.assert_allclose(plans[:, 0, 0], [15.0 * value for value in values], rtol=1e-6)
 
 
-@pytest.mark.parametrize(("setting", "entry"), [(None, "1"), ("0", "0"), ("1", "1")])
-def test_onnx_runtime_threads_spin_between_runs_unless_asked_to_sleep(monkeypatch, setting, entry):
-    if setting is not None:
-        monkeypatch.setenv(PLANNER_SPINNING_ENV, setting)
-    options = cpu_session_options(threads=2)
+@pytest.mark.parametrize(("runtime", "entry"), [(PlannerRuntime(), "1"), (PlannerRuntime(spinning=False), "0")])
+def test_onnx_runtime_threads_spin_between_runs_unless_asked_to_sleep(runtime, entry):
+    options = cpu_session_options(threads=2, spinning=runtime.spinning)
     assert options.intra_op_num_threads == 2
     assert options.get_session_config_entry("session.intra_op.allow_spinning") == entry
 
 
-def test_a_bad_spinning_setting_is_refused_by_name(monkeypatch):
-    monkeypatch.setenv(PLANNER_SPINNING_ENV, "yes")
-    with pytest.raises(ValueError, match=f"{PLANNER_SPINNING_ENV} must be 0 or 1"):
-        cpu_session_options(threads=None)
-
-
-@pytest.mark.parametrize("value", ["0", "-2", "four", ""])
-def test_a_bad_micro_batch_setting_is_refused_by_name(monkeypatch, value):
-    monkeypatch.setenv(PLANNER_MICRO_BATCH_ENV, value)
-    with pytest.raises(ValueError, match=PLANNER_MICRO_BATCH_ENV):
-        planner_micro_batch()
+@pytest.mark.parametrize(
+    ("field", "value"), [("micro_batch", 0), ("micro_batch", -2), ("threads", 0), ("device", "gpu"), ("spinning", "x")]
+)
+def test_a_bad_runtime_setting_is_refused_by_name(field, value):
+    with pytest.raises(ValidationError, match=field):
+        PlannerRuntime(**{field: value})
 
 
 @pytest.mark.parametrize(
@@ -160,11 +161,11 @@ def test_a_missing_file_says_how_to_make_one_and_a_broken_one_is_named(tmp_path)
 def exported_bcssn(tmp_path_factory) -> Path:
     """The shipped BCSSN through ``bcssn-sim export``'s own function."""
     from model.networks import load_checkpoint
+    from model.networks.onnx_export import checkpoint_metadata, export_onnx
     from model.planners.learned import default_checkpoint_path
-    from model.training.export import export_onnx
 
     model, info = load_checkpoint(default_checkpoint_path())
-    return export_onnx(model, tmp_path_factory.mktemp("onnx") / "bcssn.onnx", {"network": info.network})
+    return export_onnx(model, tmp_path_factory.mktemp("onnx") / "bcssn.onnx", checkpoint_metadata(info))
 
 
 def test_our_export_plans_as_the_bcssn_planner(exported_bcssn):

@@ -10,11 +10,12 @@ import torch
 from model.data.vectorize import MAX_AGENTS, NUM_POLYLINES, POINTS_PER_POLYLINE, POLYLINE_TYPES, world_polylines
 from model.networks import create_network
 from model.networks.checkpoint import read_checkpoint_info, save_checkpoint
+from model.networks.onnx_export import export_onnx, onnx_cache_path, onnx_max_abs_error
 from model.networks.vectorized import POINT_FEATURES, ego_frame_features, scene_inputs
 from model.planners.base import Planner, PlanningInput, planning_input
-from model.planners.learned import NetworkPlanner, onnx_cache_path
+from model.planners.learned import NetworkPlanner
+from model.planners.runtime import PlannerRuntime
 from model.scene import EMPTY_MAP, RoadMap, SceneFrame, world_to_ego
-from model.training.export import export_onnx, onnx_max_abs_error
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -138,17 +139,17 @@ def test_onnx_export_matches_torch(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("backend", ["onnxruntime", "torch"])
-def test_network_planner_plans_from_the_scene_without_a_raster(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, backend: str
-) -> None:
-    monkeypatch.setenv("BCSSN_CACHE_DIR", str(tmp_path / "cache"))
+def test_network_planner_plans_from_the_scene_without_a_raster(tmp_path: Path, backend: str) -> None:
+    runtime = PlannerRuntime(cache_dir=tmp_path / "cache")
     torch.manual_seed(0)
     model = create_network("vectorized", **SMALL)
     checkpoint = tmp_path / "vectorized.safetensors"
     save_checkpoint(checkpoint, model, "vectorized", {})
     assert read_checkpoint_info(checkpoint).metadata["input"]["polylines"] == 1 + NUM_POLYLINES
-    planner = NetworkPlanner(checkpoint, backend=backend if backend == "torch" else None)  # ONNX: the CPU default
-    assert planner.backend == backend and onnx_cache_path(checkpoint).is_file() == (backend == "onnxruntime")
+    # ONNX: the CPU default
+    planner = NetworkPlanner(checkpoint, backend=backend if backend == "torch" else None, runtime=runtime)
+    cached = onnx_cache_path(checkpoint, runtime.cache_dir).is_file()
+    assert planner.backend == backend and cached == (backend == "onnxruntime")
     assert isinstance(planner, Planner) and planner.name == "vectorized" and not planner.needs_raster
     road_map = straight_road()
     frames = [scene(), scene(ego_xy=(-20.0, -1.0), ego_yaw=0.0), scene(ego_xy=(40.0, 0.5), ego_yaw=-0.1)]
@@ -167,9 +168,7 @@ def test_network_planner_plans_from_the_scene_without_a_raster(
     assert np.isfinite(planner.plan([PlanningInput(alone, EMPTY_MAP)])).all()
 
 
-def test_the_server_plans_two_worlds_in_shared_batches_on_onnx_runtime(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_the_server_plans_two_worlds_in_shared_batches_on_onnx_runtime(tmp_path: Path) -> None:
     """Two lockstep worlds over Zenoh on loopback: their observations share planner calls, and every action
     is the plan the network makes for that observation alone (batching changes no world's plan)."""
     import threading
@@ -181,11 +180,10 @@ def test_the_server_plans_two_worlds_in_shared_batches_on_onnx_runtime(
     from server.settings import ServerSettings
     from unity_protocol.messages import EgoState, Observation, WorldHello
 
-    monkeypatch.setenv("BCSSN_CACHE_DIR", str(tmp_path / "cache"))
     torch.manual_seed(0)
     checkpoint = tmp_path / "vectorized.safetensors"
     save_checkpoint(checkpoint, create_network("vectorized", **SMALL), "vectorized", {})
-    planner = NetworkPlanner(checkpoint)
+    planner = NetworkPlanner(checkpoint, runtime=PlannerRuntime(cache_dir=tmp_path / "cache"))
     assert planner.backend == "onnxruntime"
     endpoint, road_map = free_endpoint(), straight_road()
     actions: dict[str, list[tuple[Observation, np.ndarray]]] = {}

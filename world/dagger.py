@@ -10,6 +10,7 @@ undisturbed.
 """
 
 import copy
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,6 @@ from model.data.writer import ZarrEpisodeWriter
 from model.planners.base import Planner
 from model.planners.expert import ExpertPlanner
 from model.scene import SceneFrame
-from model.training.dagger import DAGGER_SEED, Collector
 from world.loop import LOCAL_WORLD_ID, plan_action, run_local_episode
 from world.scenarios import suite_schedule
 from world.sim import MockWorld
@@ -101,10 +101,11 @@ def collect_round(
 
 
 def mock_world_collector(
-    episodes: int, seed: int = DAGGER_SEED, label_every_steps: int = 5, scenario: str = "all"
-) -> Collector:
-    """model.training.dagger's collector: round r drives ``episodes`` episodes from seed + (r - 1) * episodes
-    with the checkpoint's network (torch backend)."""
+    episodes: int, seed: int, label_every_steps: int = 5, scenario: str = "all"
+) -> Callable[[Path, Path, int], dict[str, Any]]:
+    """model.training.dagger's collector (its ``Collector``; the world does not import the trainer): round r
+    drives ``episodes`` episodes from seed + (r - 1) * episodes with the checkpoint's network (torch backend, on
+    the rasters its checkpoint records)."""
 
     def collect(checkpoint: Path, out: Path, round_number: int) -> dict[str, Any]:
         from model.planners.learned import NetworkPlanner

@@ -28,6 +28,7 @@ class EgoPlanningDataset(Dataset):
         future_num_frames: int = FUTURE_NUM_FRAMES,
     ) -> None:
         path_list = [paths] if isinstance(paths, (str, Path)) else list(paths)
+        self.raster_config = config  # what a checkpoint trained on these items records (model.training.trainer)
         self.sources = [EgoSamples(open_dataset(p), config, future_num_frames) for p in path_list]
         self._offsets = np.cumsum([0] + [len(s) for s in self.sources])
 

@@ -17,22 +17,24 @@ from torch import nn
 
 from model.files import atomic_write, checkpoint_config_path
 from model.networks.registry import NetworkConfig, create_network
-from model.raster import CHANNEL_NAMES, DEFAULT_CONFIG
+from model.raster import DEFAULT_CONFIG, RasterConfig, raster_config_from_spec, raster_spec
 from unity_protocol.messages import TRAJECTORY_DT_S, TRAJECTORY_STEPS
 
 CHECKPOINT_FORMAT = "bcssn-sim-checkpoint/1"
 
-# What the network consumes and produces, raster geometry included (a network trained at 0.5 m/px
-# is wrong at any other scale); stored so a consumer (server, Unity, export) needs no code.
-INPUT_SPEC: dict[str, Any] = {
-    "layout": "NCHW float32",
-    "channels": list(CHANNEL_NAMES),
-    "size_px": [DEFAULT_CONFIG.size_px, DEFAULT_CONFIG.size_px],
-    "pixel_size_m": DEFAULT_CONFIG.pixel_size_m,
-    "ego_center": list(DEFAULT_CONFIG.ego_center),
-    "range": [0.0, 1.0],
-    "normalisation": "none: l5kit py_semantic raster values are fed as they are",
-}
+
+def raster_input_spec(config: RasterConfig) -> dict[str, Any]:
+    """What a raster network consumes, the raster's geometry and style included (a network trained at 0.5 m/px
+    is wrong at any other scale, one trained on l5kit's drawing reads the default style worse); stored in the
+    checkpoint so a consumer (planners, server, Unity, export) needs no code."""
+    return {
+        "layout": "NCHW float32",
+        **raster_spec(config),
+        "range": [0.0, 1.0],
+        "normalisation": "none: l5kit py_semantic raster values are fed as they are",
+    }
+
+
 OUTPUT_SPEC: dict[str, Any] = {
     "shape": [TRAJECTORY_STEPS, 3],
     "fields": ["x_m", "y_m", "yaw_rad"],
@@ -47,7 +49,13 @@ class CheckpointInfo:
 
     network: str
     network_config: dict[str, Any]
-    metadata: dict[str, Any]  # training args, metrics, ...
+    metadata: dict[str, Any]  # input and output descriptions, training args, metrics, ...
+    origin: str = "checkpoint"  # where it was read from, for messages
+
+    def raster_config(self) -> RasterConfig:
+        """The geometry and style of the rasters the network was trained on (its JSON's ``input``); a checkpoint
+        written before styles were recorded reads as the default style, with a warning."""
+        return raster_config_from_spec(self.metadata.get("input", {}), self.origin)
 
 
 def unwrap(model: nn.Module) -> nn.Module:
@@ -55,8 +63,16 @@ def unwrap(model: nn.Module) -> nn.Module:
     return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
 
 
-def save_checkpoint(path: Path, model: nn.Module, network: str, metadata: Mapping[str, Any]) -> None:
-    """Weights to ``path`` (.safetensors), then name + config + ``metadata`` to ``path``.json.
+def save_checkpoint(
+    path: Path,
+    model: nn.Module,
+    network: str,
+    metadata: Mapping[str, Any],
+    raster_config: RasterConfig = DEFAULT_CONFIG,
+) -> None:
+    """Weights to ``path`` (.safetensors), then name + config + input and output descriptions + ``metadata`` to
+    ``path``.json. The input is the network's own ``input_spec`` (the vectorized network's polylines), else the
+    rasters of ``raster_config`` it was trained on.
 
     The JSON is written second: a JSON present means its weights are complete.
     """
@@ -67,7 +83,7 @@ def save_checkpoint(path: Path, model: nn.Module, network: str, metadata: Mappin
         "format": CHECKPOINT_FORMAT,
         "network": network,
         "network_config": cast(NetworkConfig, net.config).model_dump(mode="json"),
-        "input": getattr(net, "input_spec", INPUT_SPEC),
+        "input": getattr(net, "input_spec", None) or raster_input_spec(raster_config),
         "output": OUTPUT_SPEC,
         "torch_version": torch.__version__,
         **metadata,
@@ -87,6 +103,7 @@ def read_checkpoint_info(path: Path) -> CheckpointInfo:
         network=document["network"],
         network_config=document["network_config"],
         metadata={k: v for k, v in document.items() if k not in reserved},
+        origin=str(checkpoint_config_path(path)),
     )
 
 

@@ -1,12 +1,18 @@
-"""ONNX export of a trained network (Unity's inference engine and ONNX Runtime take ONNX).
+"""ONNX export of a trained network (Unity's inference engine and ONNX Runtime take ONNX), and the cache of
+the exports the network planners run on.
 
 The exported graph is the inference form (BN folded, RepVGG re-parameterised) with a dynamic batch:
 input ``raster`` (B, 5, 224, 224) float32, output ``trajectory`` (B, 12, 3) x_m, y_m, yaw_rad. A network
-without a raster (the vectorized planner) names its own inputs through ``example_inputs``.
+without a raster (the vectorized planner) names its own inputs through ``example_inputs``. The file's
+metadata (``checkpoint_metadata``) carries the checkpoint's input description, so a reader knows the raster
+geometry and style the network was trained on.
 """
 
+import hashlib
 import json
 import logging
+import os
+import tempfile
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -19,7 +25,9 @@ import onnxruntime
 import torch
 from torch import nn
 
-from model.networks import prepare_for_inference
+from model.files import checkpoint_config_path
+from model.networks.checkpoint import CheckpointInfo
+from model.networks.inference import prepare_for_inference
 
 INPUT_NAME = "raster"
 OUTPUT_NAME = "trajectory"
@@ -84,3 +92,33 @@ def onnx_max_abs_error(model: nn.Module, path: Path, batch: int = 3, seed: int =
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     (actual,) = session.run([OUTPUT_NAME], {name: value.numpy() for name, value in inputs.items()})
     return float(np.abs(actual - expected).max())
+
+
+def checkpoint_metadata(info: CheckpointInfo) -> dict[str, Any]:
+    """What an export of a checkpoint records about it: the network, its config, and its input (raster
+    geometry and style, or the polylines) and output descriptions from the checkpoint's JSON."""
+    metadata: dict[str, Any] = {"network": info.network, "network_config": info.network_config}
+    metadata.update({key: info.metadata[key] for key in ("input", "output") if key in info.metadata})
+    return metadata
+
+
+def onnx_cache_path(checkpoint: Path, cache_dir: Path) -> Path:
+    """Where the ONNX export of ``checkpoint`` is kept: ``cache_dir``/onnx/<sha256 of the weights, the config
+    and the torch version>.onnx. Exporting takes seconds to a minute; every later load of the same checkpoint
+    reads the file."""
+    digest = hashlib.sha256(torch.__version__.encode())
+    for part in (checkpoint, checkpoint_config_path(checkpoint)):
+        digest.update(part.read_bytes())
+    return cache_dir / "onnx" / f"{digest.hexdigest()[:32]}.onnx"
+
+
+def cached_onnx_export(model: nn.Module, info: CheckpointInfo, checkpoint: Path, cache_dir: Path) -> Path:
+    """``onnx_cache_path(checkpoint, cache_dir)``, exported from ``model`` (the network ``checkpoint`` holds,
+    described by ``info``) first if it is not there yet."""
+    path = onnx_cache_path(checkpoint, cache_dir)
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=path.parent) as directory:  # renamed whole: no reader sees half a file
+            exported = export_onnx(model, Path(directory) / f"{info.network}.onnx", checkpoint_metadata(info))
+            os.replace(exported, path)
+    return path

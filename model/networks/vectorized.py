@@ -11,17 +11,24 @@ Tensors: ``features`` (B, N, P, POINT_FEATURES) float32, ``point_mask`` (B, N, P
 (B, N) float32 0/1 (padding rows have 0). The ego row is always valid, so attention is never empty.
 """
 
-from collections.abc import Sequence
+import warnings
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
 from model.data.vectorize import (
+    HISTORY_DT_S,
+    MAP_POINT_SPACING_M,
+    MAX_AGENTS,
+    MAX_MAP,
     NUM_POLYLINES,
     POINT_DIMS,
     POINTS_PER_POLYLINE,
     POLYLINE_TYPES,
+    RADIUS_M,
     STATIC_DIMS,
     constant_velocity_history,
     history_offsets_s,
@@ -161,6 +168,39 @@ class GlobalAttention(nn.Module):
         return x + self.ffn(x)
 
 
+# How model.data.vectorize builds the polylines, as the checkpoint records them (fixed in code, not configured).
+VECTOR_INPUT_SETTINGS: dict[str, Any] = {
+    "points_per_polyline": POINTS_PER_POLYLINE,
+    "polylines": 1 + NUM_POLYLINES,
+    "point_features": POINT_FEATURES,
+    "polyline_types": list(POLYLINE_TYPES),
+    "max_agents": MAX_AGENTS,
+    "max_map_segments": MAX_MAP,
+    "radius_m": RADIUS_M,
+    "map_point_spacing_m": MAP_POINT_SPACING_M,
+    "history_dt_s": HISTORY_DT_S,
+}
+
+
+def check_vector_input(spec: Mapping[str, Any], origin: str) -> None:
+    """Refuse a checkpoint whose recorded polylines (its JSON's ``input``) this code builds otherwise; a setting
+    it does not record (a checkpoint written before it was) is taken as this code's, with a warning."""
+    missing = [key for key in VECTOR_INPUT_SETTINGS if key not in spec]
+    differing = [
+        f"{key} {spec[key]!r} (this code: {value!r})"
+        for key, value in VECTOR_INPUT_SETTINGS.items()
+        if key in spec and spec[key] != value
+    ]
+    if differing:
+        raise ValueError(f"{origin}: the network was trained on other polylines: {'; '.join(differing)}")
+    if missing:
+        warnings.warn(
+            f"{origin} does not record {', '.join(missing)} of its polylines (written before they were): "
+            "read as this code's",
+            stacklevel=2,
+        )
+
+
 @register_network("vectorized", VectorizedConfig)
 class VectorizedPlanner(nn.Module):
     """Urban Driver's network; plans from SceneFrame / RoadMap, no raster."""
@@ -169,10 +209,7 @@ class VectorizedPlanner(nn.Module):
     input_spec = {
         "layout": "polylines: features (B, N, P, F), point_mask (B, N, P), polyline_mask (B, N) float32",
         "built_by": "model.networks.vectorized.scene_inputs from SceneFrame + RoadMap (ego frame, ego row 0)",
-        "points_per_polyline": POINTS_PER_POLYLINE,
-        "polylines": 1 + NUM_POLYLINES,
-        "point_features": POINT_FEATURES,
-        "polyline_types": list(POLYLINE_TYPES),
+        **VECTOR_INPUT_SETTINGS,
     }
     feature_scale: torch.Tensor  # a buffer (register_buffer in __init__)
 

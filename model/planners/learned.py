@@ -1,33 +1,24 @@
 """A trained network as a Planner: a batch of rasters (or, for the vectorized network, of scenes) in, one
 forward pass, (B, 12, 3) trajectories out."""
 
-import os
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from model.files import checkpoint_config_path
-from model.planners.base import (
-    TRAJECTORY_STEPS,
-    PlanningInput,
-    check_device_name,
-    planner_device,
-    planner_micro_batch,
-    planner_threads,
-)
-from unity_protocol.messages import RASTER_SHAPE
+from model.planners.base import TRAJECTORY_STEPS, PlanningInput
+from model.planners.onnx import Forward, onnx_forward, stacked_rasters
+from model.planners.runtime import DEFAULT_RUNTIME, PlannerRuntime, check_device_name
 
 if TYPE_CHECKING:  # torch is imported when a planner is built, so importing this module stays cheap
     from torch import nn
 
+    from model.networks.checkpoint import CheckpointInfo
     from model.planners.vectorized import SceneForward
 
 TRAIN_COMMAND = "bcssn-sim train --model bcssn --data TRAIN.zarr --val VAL.zarr --out DIR"
 Backend = Literal["torch", "onnxruntime"]
-Forward = Callable[[np.ndarray], np.ndarray]  # (B, H, W, C) float32 rasters -> (B, 12, 3)
 
 
 def default_checkpoint_path() -> Path:
@@ -38,23 +29,27 @@ def default_checkpoint_path() -> Path:
 class NetworkPlanner:
     """Plans with a checkpoint written by ``bcssn-sim train`` (safetensors + JSON config).
 
-    ``name`` is the checkpoint's network name (e.g. "bcssn", "resnet50"). The network is put in its
-    inference form (BN folded, RepVGG fused) once, at load. ``backend``: "onnxruntime" (the default on the
-    CPU: it exports the network at load, a few seconds, and runs BCSSN 2.0x faster than torch channels-last
-    at batch 1 to 4 and 1.35x at batch 16 on one thread, bench/bench_eval.py; a batch runs in chunks of
-    ``planner_micro_batch()``), or "torch" on ``device`` (cpu, cuda, cuda:N or mps; default
-    ``planner_device()``, i.e. ``BCSSN_PLANNER_DEVICE`` or cpu; torch is the default backend off the CPU, whole
-    batches). A device this torch cannot run on is refused at load, with the reason.
+    ``name`` is the checkpoint's network name (e.g. "bcssn", "resnet50"); ``raster_config`` the geometry and
+    style of the rasters it was trained on, from the checkpoint's JSON (``planning_input`` renders them so).
+    The network is put in its inference form (BN folded, RepVGG fused) once, at load. ``runtime`` says how it
+    runs: on ``runtime.device`` "cpu" the default backend is "onnxruntime" (it exports the network at load, a few
+    seconds, cached in ``runtime.cache_dir``, and runs BCSSN 2.0x faster than torch channels-last at batch 1 to 4
+    and 1.35x at batch 16 on one thread, bench/bench_eval.py; a batch runs in chunks of ``runtime.micro_batch``);
+    ``backend="torch"`` runs torch on the device (cpu, cuda, cuda:N or mps; torch is the default backend off the
+    CPU, whole batches). A device this torch cannot run on is refused at load, with the reason.
     """
 
     needs_raster = True
 
     def __init__(
-        self, checkpoint: Path | str | None = None, device: str | None = None, backend: Backend | None = None
+        self,
+        checkpoint: Path | str | None = None,
+        backend: Backend | None = None,
+        runtime: PlannerRuntime = DEFAULT_RUNTIME,
     ) -> None:
         from model.networks import load_checkpoint, prepare_for_inference
 
-        device = available_device(device or planner_device())
+        device = available_device(runtime.device)
         backend = backend or ("onnxruntime" if device == "cpu" else "torch")
         path = Path(checkpoint) if checkpoint is not None else default_checkpoint_path()
         if not path.is_file() or not checkpoint_config_path(path).is_file():
@@ -68,11 +63,11 @@ class NetworkPlanner:
         model = prepare_for_inference(model)
         # A network without a raster (the vectorized planner) plans from the scene and map themselves.
         self.needs_raster = bool(getattr(model, "needs_raster", True))
-        self._plan = (
-            _raster_plan(model, info.network, path, backend)
-            if self.needs_raster
-            else _scene_plan(model, info.network, path, backend)
-        )
+        if self.needs_raster:
+            self.raster_config = info.raster_config()
+            self._plan = _raster_plan(model, info, path, backend, runtime)
+        else:
+            self._plan = _scene_plan(model, info, path, backend, runtime)
         self.name = info.network
         self.checkpoint = path
         self.backend = backend
@@ -85,7 +80,7 @@ class NetworkPlanner:
 
 
 def available_device(device: str) -> str:
-    """``device`` (see ``planner_device``) if this torch can run on it; else a ValueError that says why."""
+    """``device`` (see ``PlannerRuntime.device``) if this torch can run on it; else a ValueError that says why."""
     import torch
 
     name = check_device_name(device)
@@ -102,31 +97,47 @@ def available_device(device: str) -> str:
     return name
 
 
-def _set_torch_threads() -> None:
+def _set_torch_threads(runtime: PlannerRuntime) -> None:
     import torch
 
-    if (threads := planner_threads()) is not None:
-        torch.set_num_threads(threads)
+    if runtime.threads is not None:
+        torch.set_num_threads(runtime.threads)
 
 
-def _raster_plan(model: "nn.Module", name: str, checkpoint: Path, backend: Backend) -> "SceneForward":
-    forward = _onnxruntime_forward(model, name, checkpoint) if backend == "onnxruntime" else _torch_forward(model)
+def _raster_plan(
+    model: "nn.Module", info: "CheckpointInfo", checkpoint: Path, backend: Backend, runtime: PlannerRuntime
+) -> "SceneForward":
+    if backend == "onnxruntime":
+        path = _cached_export(model, info, checkpoint, runtime)
+        forward = onnx_forward(path, runtime.threads, runtime.micro_batch, runtime.spinning)
+    else:
+        forward = _torch_forward(model, runtime)
     return lambda batch: forward(stacked_rasters(batch, NetworkPlanner.__name__))
 
 
-def _scene_plan(model: "nn.Module", name: str, checkpoint: Path, backend: Backend) -> "SceneForward":
+def _scene_plan(
+    model: "nn.Module", info: "CheckpointInfo", checkpoint: Path, backend: Backend, runtime: PlannerRuntime
+) -> "SceneForward":
+    from model.networks.vectorized import check_vector_input
     from model.planners.vectorized import onnx_scene_forward, torch_scene_forward
 
+    check_vector_input(info.metadata.get("input", {}), info.origin)
     if backend == "onnxruntime":
-        return onnx_scene_forward(cached_onnx_export(model, name, checkpoint), threads=planner_threads())
-    _set_torch_threads()
+        return onnx_scene_forward(_cached_export(model, info, checkpoint, runtime), runtime.threads, runtime.spinning)
+    _set_torch_threads(runtime)
     return torch_scene_forward(model)
 
 
-def _torch_forward(model: "nn.Module") -> Forward:
+def _cached_export(model: "nn.Module", info: "CheckpointInfo", checkpoint: Path, runtime: PlannerRuntime) -> Path:
+    from model.networks.onnx_export import cached_onnx_export
+
+    return cached_onnx_export(model, info, checkpoint, runtime.cache_dir)
+
+
+def _torch_forward(model: "nn.Module", runtime: PlannerRuntime) -> Forward:
     import torch
 
-    _set_torch_threads()
+    _set_torch_threads(runtime)
 
     # Channels-last weights: measurably faster convs on CPU (bench/bench_models.py), and the NHWC
     # rasters become channels-last NCHW tensors by a permute, without a copy.
@@ -140,48 +151,3 @@ def _torch_forward(model: "nn.Module") -> Forward:
             return model(images).cpu().numpy()
 
     return forward
-
-
-def onnx_cache_path(checkpoint: Path) -> Path:
-    """Where the ONNX export of ``checkpoint`` is kept: ``$BCSSN_CACHE_DIR`` (default ~/.cache/bcssn-sim)
-    /onnx/<sha256 of the weights, the config and the torch version>.onnx. Exporting takes seconds to a
-    minute; every later load of the same checkpoint reads the file."""
-    import hashlib
-
-    import torch
-
-    digest = hashlib.sha256(torch.__version__.encode())
-    for part in (checkpoint, checkpoint_config_path(checkpoint)):
-        digest.update(part.read_bytes())
-    root = Path(os.environ.get("BCSSN_CACHE_DIR", Path.home() / ".cache" / "bcssn-sim"))
-    return root / "onnx" / f"{digest.hexdigest()[:32]}.onnx"
-
-
-def cached_onnx_export(model: "nn.Module", name: str, checkpoint: Path) -> Path:
-    """``onnx_cache_path(checkpoint)``, exported from ``model`` first if it is not there yet."""
-    from model.training.export import export_onnx
-
-    path = onnx_cache_path(checkpoint)
-    if not path.is_file():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=path.parent) as directory:  # renamed whole: no reader sees half a file
-            os.replace(export_onnx(model, Path(directory) / f"{name}.onnx", {"network": name}), path)
-    return path
-
-
-def _onnxruntime_forward(model: "nn.Module", name: str, checkpoint: Path) -> Forward:
-    from model.planners.onnx import onnx_forward
-
-    return onnx_forward(
-        cached_onnx_export(model, name, checkpoint), threads=planner_threads(), micro_batch=planner_micro_batch()
-    )
-
-
-def stacked_rasters(batch: list[PlanningInput], planner: str) -> np.ndarray:
-    """(B, 224, 224, 5) float32: the batch's rasters, each checked for presence and shape."""
-    for index, item in enumerate(batch):
-        if item.raster is None:
-            raise ValueError(f"batch[{index}]: {planner} needs a raster, got None")
-        if item.raster.shape != RASTER_SHAPE:
-            raise ValueError(f"batch[{index}]: raster shape {item.raster.shape}, expected {RASTER_SHAPE}")
-    return np.stack([np.asarray(item.raster, dtype=np.float32) for item in batch])

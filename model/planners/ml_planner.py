@@ -20,6 +20,7 @@ from pathlib import Path
 
 from model.files import checkpoint_config_path
 from model.planners.base import Planner
+from model.planners.runtime import DEFAULT_RUNTIME, PlannerRuntime
 from model.planners.safety import SafetyLayer
 
 ML_PLANNER_NETWORK = "vectorized"
@@ -36,8 +37,9 @@ class MLPlannerCheckpointError(ValueError):
     """A checkpoint that is not the ML Planner's network trained in its regime."""
 
 
-def ml_planner(checkpoint: Path | None) -> Planner:
-    """The ML Planner from ``checkpoint`` (a ``vectorized`` network trained with ``bc-perturb``)."""
+def ml_planner(checkpoint: Path | None, runtime: PlannerRuntime = DEFAULT_RUNTIME) -> Planner:
+    """The ML Planner from ``checkpoint`` (a ``vectorized`` network trained with ``bc-perturb``), in torch on
+    ``runtime.device`` with ``runtime.threads``."""
     from model.networks.checkpoint import read_checkpoint_info
     from model.planners.learned import NetworkPlanner
 
@@ -54,11 +56,11 @@ def ml_planner(checkpoint: Path | None) -> Planner:
             f"{checkpoint}: a {info.network!r} network trained with regime {regime!r}; the ML Planner is "
             f"{ML_PLANNER_NETWORK!r} trained with {ML_PLANNER_REGIME!r} (`{TRAIN_COMMAND}`)"
         )
-    planner = NetworkPlanner(checkpoint, backend="torch")
+    planner = NetworkPlanner(checkpoint, backend="torch", runtime=runtime)
     planner.name = ML_PLANNER_NAME
     return planner
 
 
-def safetynet(checkpoint: Path | None) -> Planner:
+def safetynet(checkpoint: Path | None, runtime: PlannerRuntime = DEFAULT_RUNTIME) -> Planner:
     """SafetyNet: the ML Planner's plans through the safety layer (its fallback: the expert's in-lane braking)."""
-    return SafetyLayer(ml_planner(checkpoint), name=SAFETYNET_NAME)
+    return SafetyLayer(ml_planner(checkpoint, runtime), name=SAFETYNET_NAME)

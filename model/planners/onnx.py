@@ -9,28 +9,30 @@ The signature (checked when the model is loaded; every difference is named in on
   y_m, yaw_rad in the ego frame, in that order (l5kit's RasterizedPlanningModel reshapes its 36 outputs
   to (12, 3) the same way).
 
-``bcssn-sim export`` writes one such model. A model trained on l5kit's own rasters sees one difference
-here: our map background is black where l5kit's is white (model.raster).
+``bcssn-sim export`` writes one such model, with the checkpoint's input description in its metadata
+(``input``: the raster geometry and style it was trained on); the planner renders its rasters so. A model
+without that metadata (another tool's, or an export from before styles were recorded) is read in the default
+style, with a warning: for a model trained on l5kit's own rasters, whose map background is white where ours is
+black (model.raster), that is the wrong one.
 """
 
+import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from model.planners.base import (
-    TRAJECTORY_STEPS,
-    PlanningInput,
-    planner_micro_batch,
-    planner_spinning,
-    planner_threads,
-)
-from model.planners.learned import Forward, stacked_rasters
+from model.planners.base import TRAJECTORY_STEPS, PlanningInput
+from model.planners.runtime import DEFAULT_RUNTIME, PlannerRuntime
+from model.raster import RasterConfig, raster_config_from_spec
 from unity_protocol.messages import RASTER_SHAPE
 
 if TYPE_CHECKING:
     import onnxruntime
+
+Forward = Callable[[np.ndarray], np.ndarray]  # (B, H, W, C) float32 rasters -> (B, 12, 3)
 
 INPUT_SHAPE = (RASTER_SHAPE[2], RASTER_SHAPE[0], RASTER_SHAPE[1])  # C, H, W after the batch
 OUTPUT_SHAPES = ((TRAJECTORY_STEPS * 3,), (TRAJECTORY_STEPS, 3))  # after the batch
@@ -85,34 +87,30 @@ def _tensor_problems(role: str, arg: "onnxruntime.NodeArg", shapes: tuple[tuple[
     return problems
 
 
-def cpu_session_options(threads: int | None) -> "onnxruntime.SessionOptions":
+def cpu_session_options(threads: int | None, spinning: bool = True) -> "onnxruntime.SessionOptions":
     """A planner's ONNX Runtime options on the CPU: ``threads`` intra-op threads (None: ONNX Runtime's default,
-    all cores), spinning as ``planner_spinning()`` says."""
+    all cores); ``spinning``: whether those threads spin-wait between runs (PlannerRuntime.spinning)."""
     import onnxruntime
 
     options = onnxruntime.SessionOptions()
     if threads is not None:
         options.intra_op_num_threads = threads
-    options.add_session_config_entry("session.intra_op.allow_spinning", "1" if planner_spinning() else "0")
+    options.add_session_config_entry("session.intra_op.allow_spinning", "1" if spinning else "0")
     return options
 
 
-def onnx_forward(path: Path | str, threads: int | None = None, micro_batch: int | None = None) -> Forward:
+def onnx_forward(
+    path: Path | str, threads: int | None = None, micro_batch: int | None = None, spinning: bool = True
+) -> Forward:
     """A checked ONNX Runtime session on the CPU as a forward function of NHWC raster batches; ``threads``:
     intra-op threads (None: ONNX Runtime's default, all cores); ``micro_batch``: run a batch in chunks of at
-    most this many rasters (None: whole). A model with a fixed batch size runs in chunks of that size,
-    the last one zero-padded."""
-    import onnxruntime
+    most this many rasters (None: whole); ``spinning``: see ``cpu_session_options``. A model with a fixed batch
+    size runs in chunks of that size, the last one zero-padded."""
+    return session_forward(cpu_session(path, threads, spinning), Path(path), micro_batch)
 
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no ONNX model at {path} (`bcssn-sim export --onnx {path.name}` writes ours)")
-    try:
-        session = onnxruntime.InferenceSession(
-            str(path), cpu_session_options(threads), providers=["CPUExecutionProvider"]
-        )
-    except Exception as exc:  # ORT's own errors are one type per cause; the user needs the file and the cause
-        raise ValueError(f"ONNX Runtime cannot load {path}: {exc}") from exc
+
+def session_forward(session: "onnxruntime.InferenceSession", path: Path, micro_batch: int | None) -> Forward:
+    """``onnx_forward`` of a session already made (``cpu_session``) of the model at ``path``."""
     signature = signature_of(session, path)
     chunk = signature.fixed_batch or micro_batch
 
@@ -134,19 +132,61 @@ def onnx_forward(path: Path | str, threads: int | None = None, micro_batch: int 
     return forward
 
 
+def cpu_session(path: Path | str, threads: int | None, spinning: bool) -> "onnxruntime.InferenceSession":
+    """An ONNX Runtime session of the model at ``path`` on the CPU (``cpu_session_options``); a missing or
+    unreadable file is an error that names it."""
+    import onnxruntime
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no ONNX model at {path} (`bcssn-sim export --onnx {path.name}` writes ours)")
+    try:
+        return onnxruntime.InferenceSession(
+            str(path), cpu_session_options(threads, spinning), providers=["CPUExecutionProvider"]
+        )
+    except Exception as exc:  # ORT's own errors are one type per cause; the user needs the file and the cause
+        raise ValueError(f"ONNX Runtime cannot load {path}: {exc}") from exc
+
+
+def onnx_raster_config(session: "onnxruntime.InferenceSession", path: Path) -> RasterConfig:
+    """The raster geometry and style the model at ``path`` records in its metadata (``input``, as
+    ``bcssn-sim export`` writes it); a model without one is read in the default style, with a warning."""
+    text = session.get_modelmeta().custom_metadata_map.get("input")
+    try:
+        spec = {} if text is None else json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: its metadata 'input' is not JSON: {exc}") from None
+    if not isinstance(spec, dict):
+        raise ValueError(f"{path}: its metadata 'input' is a {type(spec).__name__}, not an object")
+    return raster_config_from_spec(spec, str(path))
+
+
+def stacked_rasters(batch: list[PlanningInput], planner: str) -> np.ndarray:
+    """(B, 224, 224, 5) float32: the batch's rasters, each checked for presence and shape."""
+    for index, item in enumerate(batch):
+        if item.raster is None:
+            raise ValueError(f"batch[{index}]: {planner} needs a raster, got None")
+        if item.raster.shape != RASTER_SHAPE:
+            raise ValueError(f"batch[{index}]: raster shape {item.raster.shape}, expected {RASTER_SHAPE}")
+    return np.stack([np.asarray(item.raster, dtype=np.float32) for item in batch])
+
+
 def _padded(images: np.ndarray, size: int) -> np.ndarray:
     missing = size - len(images)
     return images if missing == 0 else np.concatenate([images, np.zeros((missing, *images.shape[1:]), images.dtype)])
 
 
 class OnnxRasterPlanner:
-    """``--planner onnx --checkpoint MODEL.onnx``: plans with any model of the signature above."""
+    """``--planner onnx --checkpoint MODEL.onnx``: plans with any model of the signature above, on rasters of
+    the geometry and style its metadata records (``raster_config``)."""
 
     needs_raster = True
 
-    def __init__(self, path: Path | str) -> None:
+    def __init__(self, path: Path | str, runtime: PlannerRuntime = DEFAULT_RUNTIME) -> None:
         self.path = Path(path)
-        self._forward = onnx_forward(self.path, threads=planner_threads(), micro_batch=planner_micro_batch())
+        session = cpu_session(self.path, runtime.threads, runtime.spinning)
+        self._forward = session_forward(session, self.path, runtime.micro_batch)
+        self.raster_config = onnx_raster_config(session, self.path)
         self.name = f"onnx:{self.path.stem}"
 
     def plan(self, batch: list[PlanningInput]) -> np.ndarray:

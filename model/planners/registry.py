@@ -9,7 +9,9 @@ A ``--planner`` value is looked up in three places, in this order:
 
 A factory is called as ``factory(checkpoint)``, ``checkpoint`` a ``pathlib.Path`` or None (``--checkpoint``),
 and returns a planner (the interface and its version: model.planners.base). What it returns is checked
-before anyone plans with it; a plug-in must also declare a compatible ``api_version``.
+before anyone plans with it; a plug-in must also declare a compatible ``api_version``. The built-in network
+planners also take the ``PlannerRuntime`` (model.planners.runtime: threads, device, micro-batch, spinning,
+ONNX cache) given to ``make_planner``; the rule-based ones and plug-ins do not.
 """
 
 import importlib
@@ -17,48 +19,51 @@ import os
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from typing import cast
 
 from model.planners.base import Planner, check_api_version
+from model.planners.runtime import DEFAULT_RUNTIME, PlannerRuntime
 
 ENTRY_POINT_GROUP = "bcssn_sim.planners"
 BUILTIN = "built-in"
-Factory = Callable[[Path | None], Planner]
+Factory = Callable[[Path | None], Planner]  # a plug-in's
+BuiltinFactory = Callable[[Path | None, PlannerRuntime], Planner]
 
 
 class PlannerLoadError(ValueError):
     """A planner name that resolves to nothing, or a factory that did not give a usable planner."""
 
 
-def _expert(checkpoint: Path | None) -> Planner:
+def _expert(checkpoint: Path | None, runtime: PlannerRuntime) -> Planner:
     from model.planners.expert import ExpertPlanner
 
     return ExpertPlanner()
 
 
-def _constant_velocity(checkpoint: Path | None) -> Planner:
+def _constant_velocity(checkpoint: Path | None, runtime: PlannerRuntime) -> Planner:
     from model.planners.constant_velocity import ConstantVelocityPlanner
 
     return ConstantVelocityPlanner()
 
 
-def _bcssn(checkpoint: Path | None) -> Planner:
+def _bcssn(checkpoint: Path | None, runtime: PlannerRuntime) -> Planner:
     from model.planners.learned import NetworkPlanner, default_checkpoint_path
 
-    return NetworkPlanner(checkpoint or default_checkpoint_path())
+    return NetworkPlanner(checkpoint or default_checkpoint_path(), runtime=runtime)
 
 
-def _network(checkpoint: Path | None) -> Planner:
+def _network(checkpoint: Path | None, runtime: PlannerRuntime) -> Planner:
     from model.planners.learned import NetworkPlanner
 
     if checkpoint is None:
         raise ValueError("planner 'network' needs --checkpoint (any trained network: bcssn, resnet50, repvgg, vit)")
-    return NetworkPlanner(checkpoint)
+    return NetworkPlanner(checkpoint, runtime=runtime)
 
 
-def _onnx(checkpoint: Path | None) -> Planner:
+def _onnx(checkpoint: Path | None, runtime: PlannerRuntime) -> Planner:
     from model.planners.onnx import OnnxRasterPlanner
 
     if checkpoint is None:
@@ -66,38 +71,46 @@ def _onnx(checkpoint: Path | None) -> Planner:
             "planner 'onnx' needs --checkpoint MODEL.onnx (l5kit's raster planner signature: "
             "float32 N x 5 x 224 x 224 in, N x 36 or N x 12 x 3 out)"
         )
-    return OnnxRasterPlanner(checkpoint)
+    return OnnxRasterPlanner(checkpoint, runtime)
 
 
-def _ml_planner(checkpoint: Path | None) -> Planner:
+def _ml_planner(checkpoint: Path | None, runtime: PlannerRuntime) -> Planner:
     from model.planners.ml_planner import ml_planner
 
-    return ml_planner(checkpoint)
+    return ml_planner(checkpoint, runtime)
 
 
-def _safetynet(checkpoint: Path | None) -> Planner:
+def _safetynet(checkpoint: Path | None, runtime: PlannerRuntime) -> Planner:
     from model.planners.ml_planner import safetynet
 
-    return safetynet(checkpoint)
+    return safetynet(checkpoint, runtime)
 
 
 @dataclass(frozen=True)
 class PlannerEntry:
-    """Where a planner name comes from. ``needs_raster`` None: a plug-in's, known once its factory is loaded."""
+    """Where a planner name comes from. ``needs_raster`` None: a plug-in's, known once its factory is loaded.
+    ``load`` gives the factory; a built-in's (``builtin_factory``) also takes the runtime."""
 
     name: str
     origin: str
     load: Callable[[], Factory]
     needs_raster: bool | None = None
     description: str = ""
+    builtin_factory: BuiltinFactory | None = None
 
     @property
     def builtin(self) -> bool:
         return self.origin == BUILTIN
 
 
-def _builtin(name: str, factory: Factory, needs_raster: bool, description: str) -> PlannerEntry:
-    return PlannerEntry(name, BUILTIN, lambda: factory, needs_raster, description)
+def _builtin(name: str, factory: BuiltinFactory, needs_raster: bool, description: str) -> PlannerEntry:
+    return PlannerEntry(
+        name, BUILTIN, lambda: partial(_at_default_runtime, factory), needs_raster, description, factory
+    )
+
+
+def _at_default_runtime(factory: BuiltinFactory, checkpoint: Path | None) -> Planner:
+    return factory(checkpoint, DEFAULT_RUNTIME)
 
 
 BUILTINS: dict[str, PlannerEntry] = {
@@ -173,10 +186,13 @@ def find_planner(name: str) -> PlannerEntry:
     )
 
 
-def make_planner(name: str, checkpoint: Path | None = None, safety: bool = False) -> Planner:
+def make_planner(
+    name: str, checkpoint: Path | None = None, safety: bool = False, runtime: PlannerRuntime | None = None
+) -> Planner:
     """Build a planner by name (see the module docstring) and check that it is one; ``safety`` wraps it in the
-    safety layer (model.planners.safety)."""
-    planner = _make_planner(name, checkpoint)
+    safety layer (model.planners.safety); ``runtime``: how a built-in network planner runs (None: the
+    defaults, ``PlannerRuntime()``)."""
+    planner = _make_planner(name, checkpoint, runtime or DEFAULT_RUNTIME)
     if not safety:
         return planner
     from model.planners.safety import SafetyLayer
@@ -184,8 +200,10 @@ def make_planner(name: str, checkpoint: Path | None = None, safety: bool = False
     return SafetyLayer(planner)
 
 
-def _make_planner(name: str, checkpoint: Path | None) -> Planner:
+def _make_planner(name: str, checkpoint: Path | None, runtime: PlannerRuntime) -> Planner:
     entry = find_planner(name)
+    if entry.builtin_factory is not None:
+        return checked_planner(entry.builtin_factory(checkpoint, runtime), entry)
     try:
         factory = entry.load()
     except ImportError as exc:

@@ -34,7 +34,7 @@ from typing import Literal
 import numpy as np
 
 from dynamics.forces import GRAVITY_MPS2, rolling_resistance_n
-from model.planners.base import TRAJECTORY_DT_S, TRAJECTORY_STEPS, Planner, PlanningInput
+from model.planners.base import TRAJECTORY_DT_S, TRAJECTORY_STEPS, Planner, PlanningInput, planner_raster_config
 from model.planners.expert import ExpertPlanner, escape_advance_m
 from model.planners.prediction import Prediction, along_route, constant_velocity, lane_following_idm
 from model.scene import SceneFrame, ego_to_world
@@ -112,6 +112,7 @@ class SafetyLayer:
         self.config = config or SafetyConfig()
         self.name = name or f"{inner.name}+safety"
         self.needs_raster = inner.needs_raster
+        self.raster_config = planner_raster_config(inner)  # the inner planner reads the rasters
         self.fallback = ExpertPlanner()
         self.last_decisions: list[SafetyDecision] = []
 

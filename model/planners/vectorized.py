@@ -2,7 +2,7 @@
 
 The polylines are built once per batch (``model.networks.vectorized.scene_inputs``, the training data's
 code), then run either in torch or on ONNX Runtime (the CPU default, as for the raster networks). The ONNX
-graph is the network's own export (``model.training.export``): inputs ``features`` (B, N, P, F),
+graph is the network's own export (``model.networks.onnx_export``): inputs ``features`` (B, N, P, F),
 ``point_mask`` (B, N, P), ``polyline_mask`` (B, N) float32 with a dynamic batch, output ``trajectory``
 (B, 12, 3) x_m, y_m, yaw_rad in the ego frame.
 """
@@ -43,15 +43,14 @@ def torch_scene_forward(model: "nn.Module") -> SceneForward:
     return forward
 
 
-def onnx_scene_forward(path: Path, threads: int | None = None) -> SceneForward:
+def onnx_scene_forward(path: Path, threads: int | None = None, spinning: bool = True) -> SceneForward:
     """The exported vectorized network at ``path`` on ONNX Runtime's CPU provider; ``threads``: intra-op
-    threads (None: ONNX Runtime's default). Its inputs must be the network's three, by name."""
-    import onnxruntime
-
+    threads (None: ONNX Runtime's default); ``spinning``: whether they spin-wait between runs. Its inputs must
+    be the network's three, by name."""
     from model.networks.vectorized import INPUT_NAMES
-    from model.planners.onnx import cpu_session_options
+    from model.planners.onnx import cpu_session
 
-    session = onnxruntime.InferenceSession(str(path), cpu_session_options(threads), providers=["CPUExecutionProvider"])
+    session = cpu_session(path, threads, spinning)
     names = tuple(arg.name for arg in session.get_inputs())
     if names != INPUT_NAMES:
         raise ValueError(f"{path} has inputs {names}, expected the vectorized network's {INPUT_NAMES}")

@@ -81,7 +81,8 @@ def _train_round(
     round_config = config.model_copy(
         update={"out_dir": run_dir, "resume": (run_dir / STATE_NAME).exists(), "init_checkpoint": init}
     )
-    result = train(round_config, EgoPlanningDataset(data), EgoPlanningDataset(val_data))
+    rasters = config.raster_config()
+    result = train(round_config, EgoPlanningDataset(data, rasters), EgoPlanningDataset(val_data, rasters))
     return result.best_checkpoint, result.best_val_loss
 
 

@@ -30,6 +30,8 @@ def init_runtime(device: str = "auto") -> Runtime:
     ``device``: "auto" (CUDA when present), "cpu" or "cuda".
     """
     use_cuda = torch.cuda.is_available() if device == "auto" else device.startswith("cuda")
+    # The one environment model/ reads: torchrun's documented contract with the processes it starts (a third
+    # party's knob, not a setting of ours; tests/test_structure.py allows it here only).
     world_size = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))

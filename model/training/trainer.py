@@ -122,6 +122,14 @@ class _Run:
         self.train_set = seeded_subset(train_set, config.max_samples, config.seed)
         # From init_checkpoint's weights when given (DAgger's rounds); a resume below replaces them by its own.
         self.net = create_model(config.network, config.init_checkpoint, **config.network_overrides).to(runtime.device)
+        self.raster_config = config.raster_config()
+        for role, dataset in (("training", train_set), ("validation", val_set)):
+            drawn = getattr(dataset, "raster_config", None)  # EgoPlanningDataset's; synthetic sets have none
+            if drawn is not None and drawn != self.raster_config:
+                raise ValueError(
+                    f"the {role} set's rasters are drawn as {drawn}, the run's raster style is "
+                    f"{config.raster_style!r}: the checkpoint would describe rasters it was not trained on"
+                )
         self.batch_loss = batch_loss(config)
         device_ids = [runtime.device.index] if runtime.device.type == "cuda" else None
         self.model: nn.Module = (
@@ -284,7 +292,9 @@ class _Run:
     def _write_epoch(self, record: dict[str, Any], improved: bool) -> None:
         """Rank 0: best checkpoint (if improved), then resume state, then the log line."""
         if improved:
-            save_checkpoint(self.out_dir / BEST_NAME, self.net, self.config.network, self._metadata(record))
+            save_checkpoint(
+                self.out_dir / BEST_NAME, self.net, self.config.network, self._metadata(record), self.raster_config
+            )
         save_state(self.out_dir / STATE_NAME, self._state())
         with open(self.out_dir / LOG_NAME, "a") as log:
             log.write(json.dumps(record) + "\n")
