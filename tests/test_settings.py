@@ -81,5 +81,7 @@ def test_a_bad_variable_names_itself():
 
 def test_the_configuration_page_lists_every_variable():
     page = (Path(__file__).resolve().parent.parent / "docs" / "configuration.md").read_text()
-    missing = [variable for variable, _, _ in settings.environment_table(settings.SECTIONS) if f"`{variable}`" not in page]
+    missing = [
+        variable for variable, _, _ in settings.environment_table(settings.SECTIONS) if f"`{variable}`" not in page
+    ]
     assert not missing, f"docs/configuration.md lacks {missing}"

@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         stdout_report,
         world_hellos,
     )
-    from model.evaluation.result import EvalResult, RunSettings
+    from model.evaluation.result import EPISODE_SETTINGS, EvalResult, RunSettings
     from model.evaluation.table import format_table
     from unity_protocol.messages import VehicleParams, WorldHello
     from world.camera import CameraConfig
@@ -150,12 +150,7 @@ def run(args: argparse.Namespace) -> int:
     if infos is None:
         return 1
     run_settings = RunSettings(
-        scenario=args.scenario,
-        seed=args.seed,
-        episodes_requested=args.episodes,
-        worlds=args.worlds,
-        ego_model=args.ego_model,
-        perception=args.perception,
+        **{name: getattr(args, name) for name in EPISODE_SETTINGS}, episodes_requested=args.episodes, worlds=args.worlds
     )
     result = EvalResult.build(
         args.planner_name or infos[0].planner, run_settings, done, missing_episodes=sorted(f.episode_id for f in failed)

@@ -25,7 +25,7 @@ from bcssn_sim.run.processes import ServerStartError, child_env, cli_command, se
 from bridge.endpoints import free_endpoint
 from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
-from model.evaluation.result import Batching, EvalResult, ProgressiveResult, ResumeError, RunSettings
+from model.evaluation.result import EPISODE_SETTINGS, Batching, EvalResult, ProgressiveResult, ResumeError, RunSettings
 from model.evaluation.table import format_table
 from model.files import CheckpointDigests
 from server.children import tied
@@ -143,14 +143,11 @@ def run_closed_loop(config: RunConfig, reference_planner: str | None, default_ep
         find_planner(config.server.planner)  # an unknown name fails here, not as a server that never starts
         target = episode_target(config, default_episodes)
         run = RunSettings(
-            scenario=config.scenario,
-            seed=config.seed,
+            **config.model_dump(include=set(EPISODE_SETTINGS)),
             episodes_requested=target.episodes,
             miles_target=target.miles,
             worlds=config.world_count,
             world_processes=config.process_count,
-            ego_model=config.ego_model,
-            perception=config.perception,
         )
         earlier = _earlier_part(config)
         finished = [] if earlier is None else earlier.finished_prefix()

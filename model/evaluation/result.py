@@ -66,6 +66,10 @@ class Batching(BaseModel):
         return Batching(batches=batches, mean_batch_size=worlds / batches)
 
 
+EPISODE_SETTINGS = ("scenario", "seed", "ego_model", "perception")
+"""The settings that make episode i what it is (its scenario, seed, ego model and perception)."""
+
+
 class RunSettings(BaseModel):
     """How the run was made. Episode i has scenario ``suite[i % len(suite)]`` (or ``scenario``) and seed
     ``seed + i``, whatever the number of worlds or processes."""
@@ -81,7 +85,7 @@ class RunSettings(BaseModel):
 
     def episodes_differ_from(self, other: "RunSettings") -> list[str]:
         """The settings that give episode i another scenario, seed or world here than in ``other``."""
-        return [f for f in ("scenario", "seed", "ego_model", "perception") if getattr(self, f) != getattr(other, f)]
+        return [f for f in EPISODE_SETTINGS if getattr(self, f) != getattr(other, f)]
 
 
 class ResumeError(ValueError):
