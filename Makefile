@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 # for the zenoh-c build the C# client loads in tests, see bridge/csharp_client.py).
 CSHARP_PACKAGES := mono-mcs mono-runtime libnewtonsoft-json-cil-dev libnunit-cil-dev nunit-console libpython3.11
 
-.PHONY: setup demo lint test csharp-toolchain browser-toolchain csharp-client bench bench-csharp table
+.PHONY: setup demo lint test test-fast csharp-toolchain browser-toolchain csharp-client bench bench-csharp table
 
 setup: $(VENV)/.installed
 
@@ -44,6 +44,12 @@ lint: setup
 
 test: setup csharp-toolchain browser-toolchain lint
 	$(BIN)/python -m pytest $(ARGS)
+
+# The fast tier: lint and the tests not marked slow, csharp, browser or l5kit (markers in pyproject.toml), with no
+# apt step; a few minutes. `make test` (what CI runs) stays the full suite.
+FAST_TESTS := not slow and not csharp and not browser and not l5kit
+test-fast: setup lint
+	$(BIN)/python -m pytest -m "$(FAST_TESTS)" $(ARGS)
 
 bench: setup
 	$(BIN)/python bench/bench_raster.py --json out/bench_raster.json
