@@ -34,19 +34,8 @@ import numpy as np
 
 from model.files import atomic_write
 from server.recording import SessionRecorder
-from unity_protocol.messages import (
-    Action,
-    AgentBox,
-    CameraFrame,
-    CameraIntrinsics,
-    CameraPose,
-    CollisionEvent,
-    CollisionType,
-    Controls,
-    EgoState,
-    Observation,
-    Waypoint,
-)
+from unity_protocol import synthetic
+from unity_protocol.messages import Action, AgentBox, CameraFrame, CollisionType, Observation
 
 PIXELS_PER_M = 224 / 60.0  # a 60 m x 60 m raster
 AGENTS = 30
@@ -81,47 +70,25 @@ def synthetic_camera(step: int) -> CameraFrame:
     for i in range(6):
         x = (step * 7 + i * 110) % 640
         cv2.rectangle(image, (x, 250 + 20 * i), (x + 60, 290 + 20 * i), (30 * i, 90, 200 - 20 * i), -1)
-    return CameraFrame(
-        intrinsics=CameraIntrinsics(fx_px=600, fy_px=600, cx_px=320, cy_px=240, width_px=640, height_px=480),
-        pose=CameraPose(rotation=((0, 0, 1), (-1, 0, 0), (0, -1, 0)), translation_m=(float(step), 0.0, 1.5)),
-        image=image,
-    )
+    return synthetic.forward_camera(step, image, focal_px=600)
 
 
 def synthetic_step(step: int, camera: bool) -> tuple[Observation, Action, np.ndarray]:
     rng = np.random.default_rng(step)
-    side_hit = CollisionEvent(track_id=1, type=CollisionType.SIDE, sim_time_s=0.1 * step)
-    collisions = [side_hit] if step % 200 == 99 else []
-    obs = Observation(
-        world_id="bench",
-        episode_id=0,
-        step=step,
-        sim_time_s=0.1 * step,
-        ego=EgoState(x_m=float(step), y_m=0.0, yaw_rad=0.0, vx_mps=10.0, vy_mps=0.0),
-        agents=[
-            AgentBox(
-                track_id=i,
-                x_m=step + rng.uniform(-30, 30),
-                y_m=rng.uniform(-6, 6),
-                yaw_rad=0.0,
-                length_m=4.5,
-                width_m=1.9,
-            )
-            for i in range(AGENTS)
-        ],
-        collisions=collisions,
-        camera=synthetic_camera(step) if camera else None,
-    )
-    waypoints = [Waypoint(x_m=step + i, y_m=0.0, yaw_rad=0.0) for i in range(1, 13)]
-    act = Action(
-        world_id="bench",
-        episode_id=0,
-        step=step,
-        trajectory_ego=waypoints,
-        trajectory_world=waypoints,
-        controls=Controls(drive_force_n=800.0, brake_force_n=0.0, steering_rad=0.0),
-        planner_latency_ms=5.0,
-    )
+    agents = [
+        AgentBox(
+            track_id=i,
+            x_m=step + rng.uniform(-30, 30),
+            y_m=rng.uniform(-6, 6),
+            yaw_rad=0.0,
+            length_m=4.5,
+            width_m=1.9,
+        )
+        for i in range(AGENTS)
+    ]
+    collisions = [CollisionType.SIDE] if step % 200 == 99 else []
+    obs = synthetic.observation("bench", 0, step, agents, collisions, synthetic_camera(step) if camera else None)
+    act = synthetic.action(obs, drive_force_n=800.0, planner_latency_ms=5.0)
     return obs, act, synthetic_raster(step)
 
 

@@ -24,23 +24,18 @@ from bridge.endpoints import free_port
 from model.raster_rgb import RASTER_AGENT_RGB, RASTER_EGO_RGB, raster_composite
 from server.recording import SessionRecorder, rerun_binary, summarize_recording
 from server.recording.viewer import listening
+from unity_protocol import synthetic
+from unity_protocol.errors import ErrorCode
 from unity_protocol.messages import (
     Action,
     AgentBox,
     AgentLabel,
     CameraFrame,
-    CameraIntrinsics,
-    CameraPose,
-    CollisionEvent,
     CollisionType,
-    Controls,
-    EgoState,
     EpisodeEnd,
-    ErrorCode,
     Observation,
     PixelDetection,
     SafetyVerdict,
-    Waypoint,
 )
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -48,56 +43,37 @@ PLANNER = "constant_velocity"
 FORCES = {"drive": 900.0, "brake": 0.0, "drag": 45.0, "rolling": 176.0, "grade": 0.0}
 
 
+# three cars ahead in the next lane, the third a truck
+AGENTS = [
+    AgentBox(
+        track_id=i,
+        x_m=10.0 * i,
+        y_m=3.5,
+        yaw_rad=0.1 * i,
+        length_m=4.5,
+        width_m=1.9,
+        label=AgentLabel.TRUCK if i == 3 else AgentLabel.CAR,
+    )
+    for i in range(1, 4)
+]
+
+
 def _camera(step: int) -> CameraFrame:
-    """A forward camera 1.5 m above the ego: camera z (forward) = world x, camera x (right) = -world y."""
-    return CameraFrame(
-        intrinsics=CameraIntrinsics(fx_px=400, fy_px=400, cx_px=160, cy_px=120, width_px=320, height_px=240),
-        pose=CameraPose(rotation=((0, 0, 1), (-1, 0, 0), (0, -1, 0)), translation_m=(step * 1.0, 0.0, 1.5)),
-        image=np.random.default_rng(step).integers(0, 255, (240, 320, 3), dtype=np.uint8),
-        detections=[PixelDetection(u_px=170, v_px=150, track_id=2)],
+    image = np.random.default_rng(step).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    return synthetic.forward_camera(
+        step, image, focal_px=400, detections=[PixelDetection(u_px=170, v_px=150, track_id=2)]
     )
 
 
 def observation(
     world_id: str, episode_id: int, step: int, collisions: tuple[CollisionType, ...] = (), camera: bool = False
 ) -> Observation:
-    """The ego drives +x at 10 m/s; three cars ahead in the next lane."""
-    return Observation(
-        world_id=world_id,
-        episode_id=episode_id,
-        step=step,
-        sim_time_s=0.1 * step,
-        ego=EgoState(x_m=1.0 * step, y_m=0.0, yaw_rad=0.0, vx_mps=10.0, vy_mps=0.0),
-        agents=[
-            AgentBox(
-                track_id=i,
-                x_m=10.0 * i,
-                y_m=3.5,
-                yaw_rad=0.1 * i,
-                length_m=4.5,
-                width_m=1.9,
-                label=AgentLabel.TRUCK if i == 3 else AgentLabel.CAR,
-            )
-            for i in range(1, 4)
-        ],
-        collisions=[
-            CollisionEvent(track_id=i + 1, type=kind, sim_time_s=0.1 * step) for i, kind in enumerate(collisions)
-        ],
-        camera=_camera(step) if camera else None,
-    )
+    """The ego drives +x at 10 m/s past ``AGENTS``."""
+    return synthetic.observation(world_id, episode_id, step, AGENTS, collisions, _camera(step) if camera else None)
 
 
 def action(obs: Observation) -> Action:
-    waypoints = [Waypoint(x_m=obs.ego.x_m + i, y_m=0.0, yaw_rad=0.0) for i in range(1, 13)]
-    return Action(
-        world_id=obs.world_id,
-        episode_id=obs.episode_id,
-        step=obs.step,
-        trajectory_ego=waypoints,
-        trajectory_world=waypoints,
-        planner_latency_ms=4.0 + obs.step % 3,
-        controls=Controls(drive_force_n=900.0, brake_force_n=0.0, steering_rad=0.01),
-    )
+    return synthetic.action(obs, drive_force_n=900.0, planner_latency_ms=4.0 + obs.step % 3, steering_rad=0.01)
 
 
 def synthetic_raster() -> np.ndarray:
