@@ -11,74 +11,56 @@ from typing import Any
 
 import numpy as np
 
+from unity_protocol import messages
 from unity_protocol.codec import encode
-from unity_protocol.messages import (
-    Action,
-    AgentBox,
-    AgentLabel,
-    CameraFrame,
-    CameraIntrinsics,
-    CameraPose,
-    CollisionEvent,
-    CollisionType,
-    Controls,
-    EgoState,
-    EpisodeEnd,
-    ErrorCode,
-    ErrorMessage,
-    Lane,
-    MapMessage,
-    Message,
-    Observation,
-    PixelDetection,
-    ServerInfo,
-    Waypoint,
-    WorldHello,
-)
+from unity_protocol.errors import ErrorCode
+from unity_protocol.messages import AgentLabel, CollisionType
 
 GOLDEN_DIR = Path(__file__).parent / "golden"
 
 
-def _waypoints(scale: float) -> list[Waypoint]:
-    return [Waypoint(x_m=scale * (i + 1), y_m=0.25 * i, yaw_rad=0.0625 * i) for i in range(12)]
+def _waypoints(scale: float) -> list[messages.Waypoint]:
+    return [messages.Waypoint(x_m=scale * (i + 1), y_m=0.25 * i, yaw_rad=0.0625 * i) for i in range(12)]
 
 
-def _at_rest(episode_id: int, step: int, sim_time_s: float, **payload: Any) -> Observation:
+def _at_rest(episode_id: int, step: int, sim_time_s: float, **payload: Any) -> messages.Observation:
     """unity-1's observation of an ego at rest at the origin, nothing around it, carrying ``payload``."""
-    ego = EgoState(x_m=0.0, y_m=0.0, yaw_rad=0.0, vx_mps=0.0, vy_mps=0.0)
-    return Observation(world_id="unity-1", episode_id=episode_id, step=step, sim_time_s=sim_time_s, ego=ego, **payload)
+    ego = messages.EgoState(x_m=0.0, y_m=0.0, yaw_rad=0.0, vx_mps=0.0, vy_mps=0.0)
+    return messages.Observation(
+        world_id="unity-1", episode_id=episode_id, step=step, sim_time_s=sim_time_s, ego=ego, **payload
+    )
 
 
 GOLDEN_VERSION = "1.0.0"
 
 
-def golden_messages() -> dict[str, Message]:
+def golden_messages() -> dict[str, messages.Message]:
     """name -> message; the file ``golden/{name}.bin`` holds ``encode(message)``."""
     return {
         name: message.model_copy(update={"protocol_version": GOLDEN_VERSION}) for name, message in _messages().items()
     }
 
 
-def _messages() -> dict[str, Message]:
+def _messages() -> dict[str, messages.Message]:
     raster = (np.arange(224 * 224 * 5, dtype=np.float32).reshape(224, 224, 5) % 4) / 4
     image = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
     return {
-        "hello": WorldHello(world_id="unity-1", world_name="golden", mode="lockstep"),
-        "server_info": ServerInfo(
+        "hello": messages.WorldHello(world_id="unity-1", world_name="golden", mode="lockstep"),
+        "server_info": messages.ServerInfo(
             server_id="srv",
             planner="expert",
             capabilities=["lockstep", "streaming"],
             max_message_bytes=8388608,
             worlds=2,
         ),
-        "observation": Observation(
+        "observation": messages.Observation(
             world_id="unity-1",
             episode_id=3,
             step=42,
             sim_time_s=4.25,
-            ego=EgoState(x_m=10.5, y_m=-2.25, yaw_rad=0.5, vx_mps=7.5, vy_mps=0.125, yaw_rate_radps=0.0625),
+            ego=messages.EgoState(x_m=10.5, y_m=-2.25, yaw_rad=0.5, vx_mps=7.5, vy_mps=0.125, yaw_rate_radps=0.0625),
             agents=[
-                AgentBox(
+                messages.AgentBox(
                     track_id=7,
                     x_m=30.0,
                     y_m=3.5,
@@ -88,34 +70,34 @@ def _messages() -> dict[str, Message]:
                     vx_mps=6.0,
                     label=AgentLabel.TRUCK,
                 ),
-                AgentBox(
+                messages.AgentBox(
                     track_id=9, x_m=12.0, y_m=8.0, yaw_rad=1.5, length_m=0.75, width_m=0.75, label=AgentLabel.PEDESTRIAN
                 ),
             ],
-            collisions=[CollisionEvent(track_id=7, type=CollisionType.SIDE, sim_time_s=4.25)],
+            collisions=[messages.CollisionEvent(track_id=7, type=CollisionType.SIDE, sim_time_s=4.25)],
         ),
         "observation_raster": _at_rest(episode_id=3, step=43, sim_time_s=4.375, raster=raster),
         "observation_camera": _at_rest(
             episode_id=0,
             step=0,
             sim_time_s=0.0,
-            camera=CameraFrame(
-                intrinsics=CameraIntrinsics(
+            camera=messages.CameraFrame(
+                intrinsics=messages.CameraIntrinsics(
                     fx_px=800.0, fy_px=800.0, cx_px=320.0, cy_px=240.0, width_px=640, height_px=480
                 ),
-                pose=CameraPose(
+                pose=messages.CameraPose(
                     rotation=((0.0, 0.0, 1.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0)), translation_m=(1.5, 0.0, 1.25)
                 ),
                 image=image,
-                detections=[PixelDetection(u_px=330.5, v_px=260.25, track_id=4)],
+                detections=[messages.PixelDetection(u_px=330.5, v_px=260.25, track_id=4)],
             ),
         ),
-        "map": MapMessage(
+        "map": messages.MapMessage(
             world_id="unity-1",
             episode_id=3,
             route=["a"],
             lanes=[
-                Lane(
+                messages.Lane(
                     lane_id="a",
                     centerline=[(0.0, 0.0), (50.0, 0.0)],
                     left_boundary=[(0.0, 1.75), (50.0, 1.75)],
@@ -125,16 +107,16 @@ def _messages() -> dict[str, Message]:
             ],
             crosswalks=[[(20.0, -2.0), (22.0, -2.0), (22.0, 2.0), (20.0, 2.0)]],
         ),
-        "action": Action(
+        "action": messages.Action(
             world_id="unity-1",
             episode_id=3,
             step=42,
             trajectory_ego=_waypoints(0.75),
             trajectory_world=_waypoints(1.5),
-            controls=Controls(drive_force_n=1200.5, brake_force_n=0.0, steering_rad=-0.03125),
+            controls=messages.Controls(drive_force_n=1200.5, brake_force_n=0.0, steering_rad=-0.03125),
             planner_latency_ms=3.5,
         ),
-        "episode_end": EpisodeEnd(
+        "episode_end": messages.EpisodeEnd(
             world_id="unity-1",
             episode_id=3,
             scenario="cut_in",
@@ -143,7 +125,7 @@ def _messages() -> dict[str, Message]:
             miles=0.25,
             collisions={CollisionType.FRONT: 1},
         ),
-        "error": ErrorMessage(
+        "error": messages.ErrorMessage(
             world_id="unity-1", code=ErrorCode.NON_FINITE, message="ego.x_m is NaN", field="ego.x_m", step=42
         ),
     }
