@@ -26,19 +26,10 @@ from typing import TypeVar
 import zenoh
 
 from bridge.session import SharedSession, client_endpoints, open_session
-from unity_protocol import keys
+from unity_protocol import Action, EpisodeEnd, ErrorMessage, MapMessage, Observation, ServerInfo, WorldHello, keys
 from unity_protocol.codec import decode, encode
 from unity_protocol.errors import ErrorCode, ProtocolError
-from unity_protocol.messages import (
-    Action,
-    EpisodeEnd,
-    ErrorMessage,
-    MapMessage,
-    Message,
-    Observation,
-    ServerInfo,
-    WorldHello,
-)
+from unity_protocol.messages import Message
 
 log = logging.getLogger(__name__)
 _Reply = TypeVar("_Reply", bound=Message)
