@@ -5,7 +5,7 @@ Both integrate over dt with midpoint values (second order) and never let the spe
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Protocol, TypeVar
 
 import numpy as np
 
@@ -17,13 +17,24 @@ if TYPE_CHECKING:  # torch is the caller's (dynamics.kinematic_torch); this modu
     import torch
 
 T = TypeVar("T", float, np.ndarray, "torch.Tensor")
+T_co = TypeVar("T_co", float, np.ndarray, "torch.Tensor", covariant=True)
+
+
+class UnicyclePose(Protocol[T_co]):
+    """What a unicycle step reads of a state (``VehicleState``, ``UnicycleTensors``): metres, radians, m/s."""
+
+    @property
+    def x_m(self) -> T_co: ...
+    @property
+    def y_m(self) -> T_co: ...
+    @property
+    def yaw_rad(self) -> T_co: ...
+    @property
+    def speed_mps(self) -> T_co: ...
 
 
 def unicycle_update(
-    x_m: T,
-    y_m: T,
-    yaw_rad: T,
-    speed_mps: T,
+    state: UnicyclePose[T],
     acceleration_mps2: T,
     yaw_rate_radps: T,
     dt_s: float,
@@ -33,13 +44,13 @@ def unicycle_update(
 ) -> tuple[T, T, T, T]:
     """One unicycle step on any numbers with arithmetic (floats, numpy arrays, torch tensors); ``cos``,
     ``sin`` and ``clamp_speed`` (at zero) come from the caller's library. Returns x, y, yaw, speed."""
-    speed_next = clamp_speed(speed_mps + acceleration_mps2 * dt_s)
-    speed_mean = 0.5 * (speed_mps + speed_next)
-    yaw_mid = yaw_rad + 0.5 * yaw_rate_radps * dt_s
+    speed_next = clamp_speed(state.speed_mps + acceleration_mps2 * dt_s)
+    speed_mean = 0.5 * (state.speed_mps + speed_next)
+    yaw_mid = state.yaw_rad + 0.5 * yaw_rate_radps * dt_s
     return (
-        x_m + speed_mean * cos(yaw_mid) * dt_s,
-        y_m + speed_mean * sin(yaw_mid) * dt_s,
-        yaw_rad + yaw_rate_radps * dt_s,
+        state.x_m + speed_mean * cos(yaw_mid) * dt_s,
+        state.y_m + speed_mean * sin(yaw_mid) * dt_s,
+        state.yaw_rad + yaw_rate_radps * dt_s,
         speed_next,
     )
 
@@ -49,16 +60,7 @@ def unicycle_step(state: VehicleState, acceleration_mps2: float, yaw_rate_radps:
     dx/dt = v cos(yaw), dy/dt = v sin(yaw), dyaw/dt = omega, dv/dt = a. No side slip.
     (``dynamics.kinematic_torch.unicycle_step_torch`` is the same model on batched torch tensors.)"""
     x, y, yaw, speed = unicycle_update(
-        state.x_m,
-        state.y_m,
-        state.yaw_rad,
-        state.speed_mps,
-        acceleration_mps2,
-        yaw_rate_radps,
-        dt_s,
-        math.cos,
-        math.sin,
-        lambda v: max(v, 0.0),
+        state, acceleration_mps2, yaw_rate_radps, dt_s, math.cos, math.sin, lambda v: max(v, 0.0)
     )
     return VehicleState(
         x_m=x, y_m=y, yaw_rad=yaw, speed_mps=speed, yaw_rate_radps=yaw_rate_radps, steering_rad=state.steering_rad

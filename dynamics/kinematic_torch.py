@@ -32,16 +32,7 @@ def unicycle_step_torch(
     """``dynamics.kinematic.unicycle_step`` on (B,) tensors: dx/dt = v cos(yaw), dy/dt = v sin(yaw),
     dyaw/dt = omega, dv/dt = a. Below zero the speed is clamped (no gradient flows through the clamp)."""
     x, y, yaw, speed = unicycle_update(
-        state.x_m,
-        state.y_m,
-        state.yaw_rad,
-        state.speed_mps,
-        acceleration_mps2,
-        yaw_rate_radps,
-        dt_s,
-        torch.cos,
-        torch.sin,
-        lambda v: torch.clamp(v, min=0.0),
+        state, acceleration_mps2, yaw_rate_radps, dt_s, torch.cos, torch.sin, lambda v: torch.clamp(v, min=0.0)
     )
     return UnicycleTensors(x_m=x, y_m=y, yaw_rad=yaw, speed_mps=speed)
 
