@@ -105,6 +105,7 @@ def test_too_few_views_is_a_typed_error(bench_views) -> None:
     assert (raised.value.usable, raised.value.needed, raised.value.skipped) == (2, 3, ["blank.png"])
 
 
+@pytest.mark.slow
 def test_ground_point_20m_ahead_of_a_car_camera() -> None:
     """A 1280x720 car camera 1.5 m up, pitched 2 degrees down. Intrinsics from 12 views of a large
     board (11x8, 0.2 m squares, 3-4.5 m away); extrinsics from one more view of the same board

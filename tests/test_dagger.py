@@ -4,6 +4,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from bridge.convert import road_map_from_message
 from model.data.dataset import EgoPlanningDataset
@@ -70,6 +71,7 @@ def test_one_round_adds_expert_labelled_frames_of_the_states_the_learner_visited
     assert result.learner_steps == steps
 
 
+@pytest.mark.slow
 def test_dagger_rounds_aggregate_the_labels_and_resume_where_they_stopped(tmp_path: Path):
     import torch
 

@@ -42,6 +42,7 @@ def _eval(tmp_path, planner: str, worlds: int, processes: int, miles: float) -> 
 
 @pytest.mark.timeout(180)
 @pytest.mark.parametrize("planner", ["expert", "constant-velocity"])
+@pytest.mark.slow
 def test_outcomes_are_the_same_for_one_world_and_eight_in_two_processes(tmp_path, planner):
     one = _eval(tmp_path, planner, 1, 1, miles=0.2)
     many = _eval(tmp_path, planner, 8, 2, miles=0.2)
@@ -70,6 +71,7 @@ def _world_processes(endpoint: str, count: int) -> list[subprocess.Popen]:
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.slow
 def test_the_episodes_of_a_world_process_that_dies_are_rerun_elsewhere_or_reported_missing():
     endpoint = free_endpoint()
     with serve(endpoint, "constant-velocity"):

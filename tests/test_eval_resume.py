@@ -24,6 +24,7 @@ def _eval(*flags: str) -> int:
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.slow
 def test_a_resumed_run_keeps_the_episodes_it_held_and_runs_only_the_rest(tmp_path: Path) -> None:
     whole, part = tmp_path / "whole.json", tmp_path / "part.json"
     assert _eval("--episodes", "4", "--worlds", "2", "--json", str(whole)) == 0
@@ -47,6 +48,7 @@ def test_a_resumed_run_keeps_the_episodes_it_held_and_runs_only_the_rest(tmp_pat
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.slow
 def test_a_resumed_runs_speed_is_of_the_steps_its_wall_time_timed(tmp_path: Path) -> None:
     """Found on the way: a part stopped by a signal writes no wall time, and the resumed result divided all
     its steps by the last part's seconds (ResNet-50's Table 1 run read 242 steps/s where it drove 13)."""
@@ -79,6 +81,7 @@ def test_a_resumed_runs_speed_is_of_the_steps_its_wall_time_timed(tmp_path: Path
     ],
 )
 @pytest.mark.timeout(300)
+@pytest.mark.slow
 def test_a_result_of_another_run_or_a_target_that_drops_episodes_is_refused(
     tmp_path: Path, flags: list[str], message: str, capfd: pytest.CaptureFixture[str]
 ) -> None:
@@ -92,6 +95,7 @@ def test_a_result_of_another_run_or_a_target_that_drops_episodes_is_refused(
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.slow
 def test_resuming_with_another_planner_is_refused_by_the_servers_name(
     tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:
@@ -125,6 +129,7 @@ def test_the_dispatcher_refuses_finished_episodes_that_are_not_a_prefix() -> Non
 
 
 @pytest.mark.timeout(400)
+@pytest.mark.slow
 def test_a_resumed_run_needs_the_same_weights_not_the_same_path(
     tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:
@@ -154,6 +159,7 @@ def test_a_resumed_run_needs_the_same_weights_not_the_same_path(
 
 
 @pytest.mark.timeout(400)
+@pytest.mark.slow
 def test_a_resumed_run_needs_the_same_config_beside_the_weights(
     tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:

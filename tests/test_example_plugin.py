@@ -41,6 +41,7 @@ def test_the_installed_example_is_found_through_its_entry_point(installed):
     assert planner.name == "my-planner" and planner.needs_raster is False
 
 
+@pytest.mark.slow
 def test_planners_lists_it_and_eval_drives_an_episode_with_it(installed, tmp_path: Path):
     listing = bcssn_sim("planners", "--json", str(tmp_path / "planners.json"))
     assert listing.returncode == 0, listing.stderr

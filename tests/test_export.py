@@ -38,6 +38,7 @@ def trained_looking(model: torch.nn.Module, seed: int) -> torch.nn.Module:
     return model.eval()
 
 
+@pytest.mark.slow
 def test_bcssn_default_onnx_matches_torch(tmp_path: Path) -> None:
     torch.manual_seed(0)
     model = trained_looking(create_network("bcssn"), seed=1)
@@ -55,6 +56,7 @@ def test_baseline_onnx_matches_torch(name: str, tmp_path: Path) -> None:
     assert onnx_max_abs_error(model, path, batch=2, image_size=64) < 1e-4
 
 
+@pytest.mark.slow
 def test_export_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     torch.manual_seed(0)
     checkpoint = tmp_path / "best.safetensors"
@@ -67,6 +69,7 @@ def test_export_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     assert "max |onnxruntime - torch|" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_export_does_not_warn_about_torchvision_operators(tmp_path: Path) -> None:
     """torchvision cannot sit beside this torch; the exporter's lines about its missing operators went to every
     `eval` user's terminal. Its own process: the exporter registers operators (and logs) once per process."""

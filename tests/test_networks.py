@@ -95,6 +95,7 @@ def test_bifr_starts_as_identity_and_keeps_groups_apart() -> None:
 
 
 @pytest.mark.parametrize("name", list(SMALL))
+@pytest.mark.slow
 def test_overfits_a_tiny_dataset(name: str) -> None:
     torch.manual_seed(0)
     model = create_network(name, **SMALL[name])

@@ -168,6 +168,7 @@ def exported_bcssn(tmp_path_factory) -> Path:
     return export_onnx(model, tmp_path_factory.mktemp("onnx") / "bcssn.onnx", checkpoint_metadata(info))
 
 
+@pytest.mark.slow
 def test_our_export_plans_as_the_bcssn_planner(exported_bcssn):
     from bridge.convert import road_map_from_message
     from world.loop import LOCAL_WORLD_ID
@@ -182,6 +183,7 @@ def test_our_export_plans_as_the_bcssn_planner(exported_bcssn):
     assert np.abs(plans_onnx - plans_torch).max() < 1e-4 and np.abs(plans_torch).max() > 1.0
 
 
+@pytest.mark.slow
 def test_our_export_drives_the_same_episodes_as_bcssn(exported_bcssn):
     """Not bit-identical (ONNX Runtime and torch round differently, ~1e-6 m per plan): the same steps and
     collisions, miles within 0.1 % (the kernels, and so the rounding, depend on the CPU).

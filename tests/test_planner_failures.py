@@ -150,6 +150,7 @@ def test_bcssn_sim_serve_with_a_failing_module_planner_logs_one_line(endpoint, t
     assert "Traceback" not in log and "deliberate failure (on two lines)" in log
 
 
+@pytest.mark.slow
 def test_the_mock_world_brakes_through_planner_failures_and_finishes_its_episode(tmp_path):
     """``demo`` with a planner that fails every 10th step: the world brakes on those steps, says how many."""
     result = subprocess.run(

@@ -123,6 +123,7 @@ def test_each_scenario_provokes_its_collision_type_for_constant_velocity(scenari
         assert metrics.collisions[kind] >= 1, (scenario, seed, metrics.collisions)
 
 
+@pytest.mark.slow
 def test_expert_collides_far_less_than_constant_velocity_over_the_suite():
     """The suite tests collision avoidance: the same seeds, both planners, every scenario."""
     seeds = range(3)

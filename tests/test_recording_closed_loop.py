@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from child_processes import demo_command
 
 from model.evaluation.result import EvalResult
@@ -35,6 +36,7 @@ def test_a_demo_session_is_recorded_and_reads_back_with_the_worlds_metrics(tmp_p
     assert verify.returncode == 0, verify.stderr
 
 
+@pytest.mark.slow
 def test_the_safety_layers_verdicts_are_recorded_and_read_back_as_the_worlds_interventions(tmp_path):
     """Constant velocity into a braking lead car: the safety layer must step in, and the recording says
     how often and why, as many times as eval's JSON counts interventions."""

@@ -137,6 +137,7 @@ def test_serve_web_prints_its_ready_line_first_and_a_killed_server_leaves_no_vie
     assert wait_gone(marker, "rerun") == []
 
 
+@pytest.mark.slow
 def test_demo_with_the_web_viewer_runs_and_leaves_no_viewer(tmp_path: Path) -> None:
     env, marker = marked_env()
     flags = ["--worlds", "1", "--viewer", "web", "--record", str(tmp_path / "demo.rrd")]

@@ -222,6 +222,7 @@ def plan_length_ratio_after_training(recording: Path, regime: str, batches: int,
 
 
 @pytest.mark.parametrize("regime", ["ms-prediction", "urban-driver"])
+@pytest.mark.slow
 def test_the_unrolled_regimes_plan_as_far_as_the_log_after_a_short_training(recording: Path, regime: str) -> None:
     """From a cold start urban-driver's plan stays short (24 % of the log's length at 1.2 s after these 100
     batches), which in closed loop is a crawl. With the BC warm start (the first batches unrolled one step)

@@ -20,6 +20,7 @@ from server.settings import ServerSettings
 
 @pytest.mark.timeout(180)
 @pytest.mark.parametrize("stop", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+@pytest.mark.slow
 def test_an_eval_stopped_mid_run_leaves_no_server_or_world_behind(stop):
     env, marker = marked_env()
     command = cli_command(
@@ -62,6 +63,7 @@ def test_a_stop_asked_from_a_signal_handler_takes_no_lock_that_the_interrupted_w
 
 
 @pytest.mark.timeout(240)
+@pytest.mark.slow
 def test_a_long_eval_keeps_what_it_finished_readable_while_it_runs_and_after_it_is_killed(tmp_path):
     """Found from outside: an eval of 100 miles (hours here) that is stopped leaves nothing; the JSON came at
     the end only. Now the finished prefix of episodes is written as it goes, marked incomplete."""
@@ -93,6 +95,7 @@ def test_a_long_eval_keeps_what_it_finished_readable_while_it_runs_and_after_it_
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.slow
 def test_a_server_that_cannot_start_is_one_line_after_its_own_error_not_a_traceback(tmp_path):
     """Found from outside: `eval --checkpoint MISSING` printed the server's clear error, then a traceback."""
     command = cli_command(

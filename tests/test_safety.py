@@ -6,6 +6,7 @@ fast-follower episodes where the layer was rear-ended on 100 held-out miles."""
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from child_processes import demo_command
 
 from model.evaluation.episodes import EpisodeMetrics
@@ -217,6 +218,7 @@ def test_the_server_says_in_each_action_what_the_layer_did(tmp_path):
     assert verdicts[1].controls.brake_force_n > 0.0
 
 
+@pytest.mark.slow
 def test_demo_with_safety_counts_the_interventions_per_1000_miles(tmp_path):
     import json
     import subprocess
@@ -351,6 +353,7 @@ def drive_dynamic_episode(planner: Planner, episode_id: int) -> EpisodeMetrics:
     return run_episode(world, LOCAL_WORLD_ID, act)
 
 
+@pytest.mark.slow
 def test_bcssn_with_the_layer_escapes_the_fast_followers_of_the_100_mile_eval():
     """The five rear collisions of BCSSN + safety on 100 held-out miles (fast_follower, episodes 174, 204, 209,
     584, 809 of the suite): the layer's feasible plans gathered speed more slowly than bare BCSSN's over-fast

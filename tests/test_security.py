@@ -51,6 +51,7 @@ def test_world_a_runs_its_episode_over_tls_with_its_credentials(setup):
     assert server.stats().steps_by_world["A"] == 5
 
 
+@pytest.mark.slow
 def test_without_credentials_no_session_opens_and_no_hello_is_answered(setup, tmp_path):
     endpoint, files, _ = setup
     anonymous = tmp_path / "anonymous.json5"
@@ -62,6 +63,7 @@ def test_without_credentials_no_session_opens_and_no_hello_is_answered(setup, tm
         open_session("client", connect=[endpoint.replace("tls/", "tcp/")]).close()
 
 
+@pytest.mark.slow
 def test_world_a_credentials_cannot_step_or_steer_world_b(setup):
     _, files, server = setup
     with world(files, "B", "B") as victim:

@@ -109,6 +109,7 @@ def test_a_world_that_disconnects_is_forgotten(server, endpoint):
     assert wait_until(lambda: "leaver" not in server.worlds), "liveliness loss must free the world's state"
 
 
+@pytest.mark.slow
 def test_server_restarted_mid_run_and_the_world_carries_on(endpoint, tmp_path):
     def serve() -> subprocess.Popen:
         return start_server(constant_velocity_serve_command(endpoint))[0]

@@ -96,6 +96,7 @@ def assert_serving(server: Server, good: WorldClient, step: int) -> None:
         raw(b'{"type": "hello", "body": {"protocol_version": 1e400}, "arrays": []}'),
     ],
 )
+@pytest.mark.slow
 def test_hostile_headers_on_server_info_are_refused_and_the_loop_lives(server, good, raw_session, payload):
     for key in (keys.SERVER_INFO, keys.hello("victim"), keys.step("good")):
         answer = replies(raw_session, key, raw(payload) if not payload.startswith(MAGIC) else payload)
@@ -178,6 +179,7 @@ def test_worlds_on_one_shared_session_come_and_go_alone(endpoint):
         server.stop()
 
 
+@pytest.mark.slow
 def test_a_world_without_a_liveliness_token_is_forgotten_after_the_idle_timeout(endpoint):
     server = start(endpoint, idle_timeout_s=1.5)
     session = open_session("client", connect=[endpoint])
@@ -191,6 +193,7 @@ def test_a_world_without_a_liveliness_token_is_forgotten_after_the_idle_timeout(
         server.stop()
 
 
+@pytest.mark.slow
 def test_a_world_with_a_token_is_kept_past_the_idle_timeout(endpoint):
     server = start(endpoint, idle_timeout_s=0.5)
     try:
@@ -240,6 +243,7 @@ def test_versions_both_ways(server, good, raw_session):
         ({"world_id": "good#2"}, ErrorCode.INVALID, "world_id"),
     ],
 )
+@pytest.mark.slow
 def test_values_that_were_coerced_or_unbounded_are_refused_naming_the_field(
     server, good, raw_session, change, code, field
 ):

@@ -4,8 +4,12 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 from bridge.endpoints import free_endpoint
 from tests.test_world_faults import kill, serve
+
+pytestmark = pytest.mark.slow  # starts and stops world processes until the server's memory settles
 
 SENDER = textwrap.dedent("""
     import sys

@@ -254,6 +254,7 @@ def _ddp_worker(rank: int, world_size: int, port: int, config: TrainConfig) -> N
     train(config, SyntheticPlanningDataset(32, 0), SyntheticPlanningDataset(10, 1))
 
 
+@pytest.mark.slow
 def test_ddp_two_gloo_processes_equal_one_process_with_twice_the_batch(tmp_path: Path) -> None:
     """2 ranks x batch 4 see the same samples per step as 1 process x batch 8: same gradients."""
     common = dict(network="vit_tiny", network_overrides=SMALL_VIT, epochs=2, progress=False, device="cpu")

@@ -8,8 +8,12 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from bcssn_sim.run.processes import constant_velocity_serve_command, start_server
 from bridge.endpoints import free_endpoint
+
+pytestmark = pytest.mark.slow  # each test waits out a server that is gone (45 s, or past a retry deadline)
 
 
 def serve(endpoint: str) -> subprocess.Popen:
