@@ -54,7 +54,6 @@ def test_plans_a_batch_like_the_network(checkpoint: Path, runtime: PlannerRuntim
     assert planner.plan([]).shape == (0, 12, 3)
 
 
-@pytest.mark.slow
 def test_onnxruntime_is_the_cpu_default_and_its_export_is_cached(checkpoint: Path, runtime: PlannerRuntime) -> None:
     cached = onnx_cache_path(checkpoint, runtime.cache_dir)
     first = NetworkPlanner(checkpoint, runtime=runtime)
