@@ -95,6 +95,7 @@ def test_a_network_trained_on_l5kit_rasters_is_served_l5kit_rasters(
         assert not np.array_equal(given, expected_raster(recording, DEFAULT_CONFIG))
 
 
+@pytest.mark.slow
 def test_its_onnx_export_is_served_l5kit_rasters_too(recording: Path, l5kit_checkpoint: Path, tmp_path: Path) -> None:
     parser = argparse.ArgumentParser()
     configure_export(parser)
