@@ -348,7 +348,7 @@ def test_a_seeded_fuzz_campaign_is_answered_case_by_case_while_a_world_steps(ser
 
     assert isinstance(replies(raw_session, keys.hello("fuzz"), encode(WorldHello(world_id="fuzz")))[0], ServerInfo)
     replies(raw_session, keys.map_("fuzz"), encode(probe_map("fuzz")))
-    server.settings.batch_window_ms = 0.0  # hundreds of queries: no need to wait for company
+    server.settings = server.settings.model_copy(update={"batch_window_ms": 0.0})  # hundreds of queries: no company
     answered: dict[str, dict[str, int]] = {name: {} for name in CATEGORIES}
     for i, case in enumerate(cases(40, "fuzz", seed=1)):
         answer = replies(raw_session, fuzz_key(case), case.payload, timeout_s=15.0)
