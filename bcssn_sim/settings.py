@@ -244,6 +244,8 @@ RUN_SERVER = Section(
     flags=SERVER.flags,
     only=frozenset({"planner", "checkpoint", "safety", "recording", "record", "viewer", "planner_budget_ms"}),
 )
+# What a command that only builds a planner (lane-keeping) takes of the server's settings.
+PLANNER_CHOICE = dataclasses.replace(RUN_SERVER, only=frozenset({"planner", "checkpoint", "safety"}))
 PLANNER_RUNTIME = Section(
     PlannerRuntime, env_prefix="planner_", flag_prefix="planner-", exclude=frozenset({"cache_dir"})
 )

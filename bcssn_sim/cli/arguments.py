@@ -11,7 +11,6 @@ from pathlib import Path
 
 from bcssn_sim.run.config import MAX_WORLDS
 from bridge.endpoints import check_endpoint
-from model.planners.registry import BUILTINS, DEFAULT_PLANNER
 
 
 def zenoh_endpoint(text: str) -> str:
@@ -80,31 +79,6 @@ def add_zenoh_config_argument(parser: argparse.ArgumentParser) -> None:
         metavar="FILE.json5",
         help="a Zenoh JSON5 config (TLS / mTLS certificates, user-password, access control) laid "
         "under this command's own mode and endpoints; see the README's 'Security'",
-    )
-
-
-def add_planner_arguments(parser: argparse.ArgumentParser, default: str | None = DEFAULT_PLANNER) -> None:
-    """``--planner``, ``--checkpoint`` and ``--safety``, as every sub-command that builds a planner takes them
-    (``default`` None: not given means the command's settings decide, e.g. BCSSN_PLANNER for serve)."""
-    parser.add_argument(
-        "--planner",
-        default=default,
-        metavar="NAME|package.module:factory",
-        help=f"planner to drive with: {', '.join(BUILTINS)}, an installed plug-in (`bcssn-sim "
-        f"planners` lists them) or package.module:factory (default: {DEFAULT_PLANNER}, the shipped checkpoint)",
-    )
-    parser.add_argument(
-        "--checkpoint",
-        type=Path,
-        help="passed to the planner's factory: a learned planner's weights (default for bcssn: the "
-        "shipped checkpoint), the .onnx file for onnx",
-    )
-    parser.add_argument(
-        "--safety",
-        action="store_true",
-        default=None if default is None else False,
-        help="check every plan for collisions and feasibility and replace failing ones by the "
-        "expert's in-lane braking fallback (the planner's name gets '+safety')",
     )
 
 
