@@ -17,6 +17,7 @@ from collections.abc import Callable
 from bcssn_sim.run.worlds import ClientOptions, collecting_report, range_source, serve_worlds, world_hellos
 from bridge.endpoints import free_endpoint
 from model.planners.registry import make_planner
+from model.planners.runtime import PlannerRuntime
 from server.outbox import Outbox
 from server.server import Server
 from server.settings import ServerSettings
@@ -67,12 +68,14 @@ def main() -> int:
     parser.add_argument("--worlds", type=int, default=4)
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--top", type=int, default=25)
+    parser.add_argument("--planner-threads", type=int, default=None, help="the planner's intra-op threads")
     args = parser.parse_args()
     endpoint = free_endpoint()
     server_profiles: list[cProfile.Profile] = []
     outbox_profiles: list[cProfile.Profile] = []
     world_profiles: list[cProfile.Profile] = []
-    server = Server(ServerSettings(listen=[endpoint], planner=args.planner), make_planner(args.planner))
+    planner = make_planner(args.planner, runtime=PlannerRuntime(threads=args.planner_threads))
+    server = Server(ServerSettings(listen=[endpoint], planner=args.planner), planner)
     server._loop = profiled(server._loop, server_profiles)  # the loop thread and the outbox's are the server side
     send = Outbox._run
 
