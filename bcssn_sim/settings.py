@@ -242,7 +242,9 @@ SERVER = Section(ServerSettings, flags={"idle_timeout_s": "idle-timeout", "recor
 RUN_SERVER = Section(
     ServerSettings,
     flags=SERVER.flags,
-    only=frozenset({"planner", "checkpoint", "safety", "recording", "record", "viewer", "planner_budget_ms"}),
+    only=frozenset(
+        {"planner", "checkpoint", "safety", "recording", "record", "viewer", "planner_budget_ms", "record_wire"}
+    ),
 )
 # What a command that only builds a planner (lane-keeping) takes of the server's settings.
 PLANNER_CHOICE = dataclasses.replace(RUN_SERVER, only=frozenset({"planner", "checkpoint", "safety"}))

@@ -54,6 +54,7 @@ from unity_protocol.messages import (
 
 if TYPE_CHECKING:  # rerun is imported only when a session is recorded
     from server.recording import SessionRecorder
+    from server.wirelog import WireLogWriter
 
 log = logging.getLogger(__name__)
 
@@ -139,8 +140,10 @@ class Server:
         planner: Planner,
         recorder: "SessionRecorder | None" = None,
         reference_planner: Planner | None = None,
+        wire_log: "WireLogWriter | None" = None,
     ) -> None:
         self.settings = settings
+        self.wire_log = wire_log  # its calls only queue: its own thread writes (server.wirelog)
         self.server_id = settings.server_id or default_server_id()
         keys.validate_server_id(self.server_id)
         self.planner = planner
@@ -223,6 +226,8 @@ class Server:
             self._session = None
         if self.recorder is not None:
             self.recorder.close()
+        if self.wire_log is not None:
+            self.wire_log.close()
 
     def wait(self) -> None:
         """Until the loop stops or a stop is asked (``request_stop``, read at least every 0.2 s)."""
@@ -372,6 +377,8 @@ class Server:
                 f"world {world_id!r} has not said hello (query "
                 f"{keys.hello(world_id, self.server_id)} with a WorldHello first)",
             )
+        if self.wire_log is not None and event.payload is not None:
+            self.wire_log.record(world_id, message, event.payload)
         if isinstance(message, MapMessage):
             state.start_episode(message.episode_id, self._episode_map(state, message))
             if self.recorder is not None:
@@ -426,6 +433,8 @@ class Server:
 
     def _hello(self, hello: WorldHello, event: _Event) -> None:
         self.worlds.register(hello)
+        if self.wire_log is not None and event.payload is not None:
+            self.wire_log.record(hello.world_id, hello, event.payload)
         log.info("world %s (%s, %s) said hello", hello.world_id, bounded(hello.world_name, 64), hello.mode)
         self._reply(event.query, event.key, encode(self.info()))
 
@@ -478,6 +487,8 @@ class Server:
             pending.state.steps += 1
             pending.state.controller_memory = result.controller_memory
         payload = encode(result.action)
+        if self.wire_log is not None:
+            self.wire_log.record(pending.world_id, result.action, payload)
         if pending.query is not None:
             self._reply(pending.query, pending.key, payload)
         else:
@@ -543,6 +554,8 @@ class Server:
             step=step,
         )
         payload = encode(message)
+        if self.wire_log is not None and world_id is not None:
+            self.wire_log.record(world_id, message, payload)
         if query is not None:
             self._reply(query, key, payload)
         state = self.worlds.get(world_id) if world_id else None

@@ -66,6 +66,12 @@ class ServerSettings(BaseModel):
     )
     recording: bool = Field(True, description="record the session with Rerun")
     record: Path | None = Field(None, description="where to write the .rrd (default runs/<time>-<planner>.rrd)")
+    record_wire: Path | None = Field(
+        None,
+        description="also log every hello, map, observation, action and refusal as the codec's bytes under this "
+        "directory, one file per world and episode (server.wirelog), for replan and eval --from-log",
+        json_schema_extra={"metavar": "DIR"},
+    )
     viewer: Literal["none", "spawn", "web"] = Field(
         "none", description="show the session live: spawn a native viewer, serve a web viewer on 127.0.0.1, or none"
     )

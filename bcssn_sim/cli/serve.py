@@ -83,7 +83,12 @@ def run(args: argparse.Namespace) -> int:
         except ViewerError as exc:  # e.g. no `rerun` binary, or the viewer's port is taken
             print(f"bcssn-sim serve: --viewer {config.viewer}: {exc}", file=sys.stderr)
             return 2
-    server = Server(config, planner, recorder=recorder, reference_planner=reference)
+    wire_log = None
+    if config.record_wire is not None:
+        from server.wirelog import WireLogWriter, wire_log_session
+
+        wire_log = WireLogWriter(config.record_wire, wire_log_session(planner, config, runtime))
+    server = Server(config, planner, recorder=recorder, reference_planner=reference, wire_log=wire_log)
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: server.request_stop())
     with server:

@@ -9,6 +9,7 @@ wildcard inside a path):
     scene/{w}/{e}/ego                     Boxes3D, world frame (metres; yaw as a rotation about +z)
     scene/{w}/{e}/agents                  Boxes3D, one per agent; class id = AgentLabel, label = track id
     scene/{w}/{e}/plan                    LineStrips3D, the planned trajectory in the world frame
+    scene/{w}/{e}/replan                  LineStrips3D, `replan`'s: another planner's plan for the same observation
     scene/{w}/{e}/path/{k}                LineStrips3D, the driven path in segments of PATH_SEGMENT_POINTS
     scene/{w}/{e}/collisions              Points3D at the ego, every collision of the episode so far (label = type)
     scene/{w}/{e}/camera/{id}             Transform3D camera -> world (X_world = R X_camera + T)
@@ -21,6 +22,7 @@ wildcard inside a path):
     signals/forces_n/{w}/{e}              Scalars, the caller's forces (drive, brake, drag, ...) by name
     signals/latency_ms/{w}/{e}            Scalars, planner latency
     signals/safety_ttc_s/{w}/{e}          Scalars, the safety layer's predicted time to collision (when it has one)
+    signals/replan_ade_m/{w}/{e}          Scalars, `replan`'s: mean displacement of the new plan from the logged one
     events/{w}                            TextLog: episode start / end, collisions, safety replacements, errors
     episodes/{w}/{e}                      AnyValues EpisodeRow
     episodes/{w}/{e}/collisions           AnyValues CollisionRow
@@ -56,6 +58,7 @@ class Signal(str, Enum):
     FORCES = "forces_n"
     LATENCY = "latency_ms"
     SAFETY_TTC = "safety_ttc_s"
+    REPLAN_ADE = "replan_ade_m"
 
 
 class EpisodeLeaf(str, Enum):

@@ -15,6 +15,7 @@ EGO_CLASS_ID = 10
 PLAN_CLASS_ID = 11
 PATH_CLASS_ID = 12
 COLLISION_CLASS_ID = 13
+REPLAN_CLASS_ID = 14
 # Nominal box heights (the wire carries none): metres.
 AGENT_HEIGHT_M: dict[AgentLabel, float] = {
     AgentLabel.CAR: 1.6,
@@ -34,6 +35,7 @@ def annotation_context() -> rr.AnnotationContext:
         rr.AnnotationInfo(id=PLAN_CLASS_ID, label="plan", color=(255, 0, 255)),
         rr.AnnotationInfo(id=PATH_CLASS_ID, label="driven path", color=(255, 255, 255)),
         rr.AnnotationInfo(id=COLLISION_CLASS_ID, label="collision", color=(255, 30, 30)),
+        rr.AnnotationInfo(id=REPLAN_CLASS_ID, label="re-planned", color=(255, 170, 0)),
     ]
     return rr.AnnotationContext(classes)
 
@@ -45,6 +47,7 @@ SERIES_VIEWS: dict[Signal, str] = {
     Signal.STEERING: "Steering (rad)",
     Signal.LATENCY: "Planner latency (ms)",
     Signal.SAFETY_TTC: "Safety: time to collision (s)",
+    Signal.REPLAN_ADE: "Re-planned: ADE from the logged plan (m)",
 }
 
 

@@ -54,6 +54,7 @@ from unity_protocol.messages import (
     EpisodeEnd,
     ErrorCode,
     Observation,
+    SafetyVerdict,
 )
 
 log = logging.getLogger(__name__)
@@ -195,6 +196,11 @@ class SessionRecorder:
             raise ValueError(f"raster must have shape {RASTER_SHAPE}, got {raster.shape}")
         self._submit(partial(self._write_step, obs, action, raster, None if forces is None else dict(forces)))
 
+    def log_replan(self, obs: Observation, action: Action, ade_m: float | None, verdict: SafetyVerdict) -> None:
+        """``replan``'s step: another planner's plan for ``obs`` in the same view as the logged one (``log_step``),
+        its displacement from the logged plan as a series, and an event where the safety layer would replace it."""
+        self._submit(partial(self._write_replan, obs, action, ade_m, verdict))
+
     def flush(self) -> None:
         """Block until every call so far is written to the sinks."""
         self._jobs.join()
@@ -321,6 +327,25 @@ class SessionRecorder:
             self._rec.log(paths.raster(obs.world_id, obs.episode_id), rr.Image(raster_composite(image)))
         if obs.camera is not None:
             self._log_camera(obs, obs.camera, state)
+
+    def _write_replan(self, obs: Observation, action: Action, ade_m: float | None, verdict: SafetyVerdict) -> None:
+        state = self._episode(paths.EpisodeRow(obs.world_id, obs.episode_id))
+        state.last_step, state.last_sim_time_s = obs.step, obs.sim_time_s
+        self._set_time(obs.step, obs.sim_time_s)
+        plan = [(w.x_m, w.y_m, 0.08) for w in action.trajectory_world]
+        self._rec.log(
+            paths.scene(obs.world_id, obs.episode_id, "replan"),
+            rr.LineStrips3D([plan], class_ids=[style.REPLAN_CLASS_ID]),
+        )
+        if ade_m is not None:
+            self._rec.log(paths.signal(Signal.REPLAN_ADE, obs.world_id, obs.episode_id), rr.Scalars(ade_m))
+        if verdict.action == "replaced":
+            self._event(
+                obs.world_id,
+                f"episode {obs.episode_id} step {obs.step}: the safety layer would replace the re-planned plan "
+                f"({verdict.reason})",
+                rr.TextLogLevel.WARN,
+            )
 
     def _log_boxes(self, obs: Observation) -> None:
         ego = obs.ego
