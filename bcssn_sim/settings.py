@@ -258,7 +258,7 @@ RUN = Section(
     exclude=frozenset({"server", "runtime"}),
     exclusive=(("episodes", "miles"),),
 )
-DEMO = dataclasses.replace(RUN, exclude=RUN.exclude | {"replay", "scenes"})
+DEMO = dataclasses.replace(RUN, exclude=RUN.exclude | {"replay", "scenes", "from_log"})
 TRAINING = Section(
     TrainConfig,
     env_prefix="train_",

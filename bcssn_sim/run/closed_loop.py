@@ -139,6 +139,10 @@ def run_closed_loop(config: RunConfig, reference_planner: str | None, default_ep
     are missing."""
     from model.planners.registry import PlannerLoadError, find_planner
 
+    if config.from_log is not None:
+        from bcssn_sim.run.from_log import run_from_log
+
+        return run_from_log(config)
     try:
         find_planner(config.server.planner)  # an unknown name fails here, not as a server that never starts
         target = episode_target(config, default_episodes)

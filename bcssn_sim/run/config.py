@@ -75,6 +75,13 @@ class RunConfig(BaseModel):
         json_schema_extra={"metavar": "DATA"},
     )
     scenes: str = Field(":", description="with replay: the scenes to replay, A:B", json_schema_extra={"metavar": "A:B"})
+    from_log: Path | None = Field(
+        None,
+        description="re-drive the episodes of a wire log (serve --record-wire) from their logged start with this "
+        "run's planner: the mock world where the log names a scenario of the suite and a seed, else the log-replay "
+        "world with the logged agents (non-reactive)",
+        json_schema_extra={"metavar": "LOG"},
+    )
     server: ServerSettings = Field(default_factory=ServerSettings)
     runtime: PlannerRuntime = Field(default_factory=PlannerRuntime)
 
