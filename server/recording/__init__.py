@@ -5,6 +5,7 @@
     writer.py   SessionRecorder: one worker thread logs every step to the .rrd file (and a live viewer)
     reader.py   summarize_recording: a file back into a RecordingSummary (episodes, collisions, safety)
     viewer.py   the `rerun` viewer processes on 127.0.0.1 (native, web), their URLs and their cleanup
+    compare.py  two recordings as one, side by side and time-aligned (``replay --compare``)
 
 The BEV raster's picture (``raster_composite``) is the rasterizer's, in ``model.raster_rgb``.
 Importing the package is cheap: the names below load their module (and the Rerun SDK) on first use,
@@ -17,6 +18,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # the same names, for type checkers (re-exports)
+    from server.recording.compare import compare_recordings as compare_recordings
     from server.recording.reader import EpisodeSummary as EpisodeSummary
     from server.recording.reader import RecordingReadError as RecordingReadError
     from server.recording.reader import RecordingSummary as RecordingSummary
@@ -32,6 +34,7 @@ if TYPE_CHECKING:  # the same names, for type checkers (re-exports)
     from server.recording.writer import default_recording_path as default_recording_path
 
 _HOME = {
+    "compare_recordings": "compare",
     "EpisodeSummary": "reader",
     "RecordingReadError": "reader",
     "RecordingSummary": "reader",
