@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import Protocol, TypeVar
 
 from bridge.convert import road_map_from_message, scene_from_observation, trajectory_to_world, waypoints
+from model.evaluation.driving import TraceRecorder, driving_terms
 from model.evaluation.episodes import EpisodeMetrics
 from model.planners.base import Planner, planning_input
 from model.scene import RoadMap
@@ -35,6 +36,11 @@ class SteppedWorld(Protocol):
     @property
     def episode_metrics(self) -> EpisodeMetrics: ...
 
+    @property
+    def road_map(self) -> RoadMap:
+        """The episode's map (lanes, their limits and the ego's route): what the driving metrics read."""
+        ...
+
 
 W = TypeVar("W", bound=SteppedWorld)
 W_contra = TypeVar("W_contra", bound=SteppedWorld, contravariant=True)
@@ -52,13 +58,16 @@ class EpisodeHooks(Protocol[W_contra]):
 
 
 def run_episode(world: W, world_id: str, act: Act, hooks: EpisodeHooks[W] | None = None) -> EpisodeMetrics:
-    """Step a reset world until done; the metrics carry each ``act`` round trip in ms, and how many plans the
-    server's safety layer replaced."""
+    """Step a reset world until done; the metrics carry each ``act`` round trip in ms, how many plans the
+    server's safety layer replaced, and the driving terms (``model.evaluation.driving``) of the observations it
+    sent, with one more observation of where the last action left the ego."""
     if hooks is not None:
         hooks.start(world)
     latencies_ms, interventions = [], 0
+    trace = TraceRecorder()
     while not world.done:
         observation = world.observation(world_id)
+        trace.add(observation)
         start = time.perf_counter()
         action = act(observation)
         latencies_ms.append(1000.0 * (time.perf_counter() - start))
@@ -68,7 +77,14 @@ def run_episode(world: W, world_id: str, act: Act, hooks: EpisodeHooks[W] | None
             hooks.after_step(world)
     if hooks is not None:
         hooks.finish(world)
-    return world.episode_metrics.model_copy(update={"step_latency_ms": latencies_ms, "interventions": interventions})
+    trace.add(world.observation(world_id))
+    return world.episode_metrics.model_copy(
+        update={
+            "step_latency_ms": latencies_ms,
+            "interventions": interventions,
+            "driving": driving_terms(trace.trace(world.road_map)),
+        }
+    )
 
 
 def plan_action(

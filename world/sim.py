@@ -35,6 +35,12 @@ def _route_map_message(route: tuple[str, ...]) -> MapMessage:
     return template.model_copy(update={"map_hash": map_content_hash(template)})
 
 
+@lru_cache(maxsize=16)
+def _route_road_map(route: tuple[str, ...]) -> RoadMap:
+    """The town's map for a route, one object per route (the driving metrics keep their lane geometry per map)."""
+    return town().road_map(route)
+
+
 class MockWorld:
     """``reset`` an episode, then alternate ``observation`` and ``apply`` until ``done``."""
 
@@ -87,7 +93,7 @@ class MockWorld:
 
     @property
     def road_map(self) -> RoadMap:
-        return town().road_map(self._require_scenario().route)
+        return _route_road_map(self._require_scenario().route)
 
     def map_message(self, world_id: str) -> MapMessage:
         scenario = self._require_scenario()

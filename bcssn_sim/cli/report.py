@@ -14,7 +14,7 @@ if TYPE_CHECKING:  # the evaluation package loads scipy: imported in run, so tha
     from model.evaluation.lane_keeping import LaneKeepingResponse
     from model.evaluation.result import EvalResult
 
-HELP = "the paper's Table 1 (collisions per 1000 miles by type) from eval JSON files"
+HELP = "the paper's Table 1 (collisions per 1000 miles by type) and the driving scores from eval JSON files"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -33,6 +33,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--by-scenario",
         action="store_true",
         help="a second table: each result's episodes split by scenario (where the collisions happened)",
+    )
+    parser.add_argument(
+        "--metrics",
+        action="store_true",
+        help="a table of every driving term (route, lanes, rules, comfort, time to collision, fault, nuPlan's and "
+        "CARLA's scores and their terms) with its 95%% interval, per result (and per scenario with --by-scenario); "
+        "with the expert's result among RESULTS, progress vs the expert on the same episodes",
     )
     parser.add_argument(
         "--paper",
@@ -61,7 +68,9 @@ def run(args: argparse.Namespace) -> int:
                 for path in args.lane_keeping
             ]
         )
-        text = table(results, probes, args.note, paper=dict(args.paper), by_scenario=args.by_scenario).write(args.out)
+        text = table(
+            results, probes, args.note, paper=dict(args.paper), by_scenario=args.by_scenario, metrics=args.metrics
+        ).write(args.out)
     except (OSError, ValueError) as exc:
         print(f"bcssn-sim report: {exc}", file=sys.stderr)
         return 2

@@ -5,6 +5,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from pydantic import BaseModel, Field
 
+from model.evaluation.driving import DrivingTerms
 from unity_protocol.messages import CollisionType
 
 METRES_PER_MILE = 1609.344
@@ -30,6 +31,11 @@ class EpisodeOutcome(BaseModel):
         ge=0,
         description="steps the world braked through because the server's planner failed or overran its budget "
         "(world.fallback): driving that was not the planner's",
+    )
+    driving: DrivingTerms | None = Field(
+        None,
+        description="route, lanes, rules, comfort, time to collision, fault and the composite scores "
+        "(model.evaluation.driving); None in results from before them",
     )
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from pydantic import BaseModel, Field
 
 from model.evaluation.displacement import DisplacementSummary
+from model.evaluation.driving_summary import DrivingSummary
 from model.evaluation.episodes import EpisodeMetrics, EpisodeOutcome
 from model.evaluation.intervals import RatePer1000Miles
 from model.files import CheckpointDigests, atomic_write
@@ -140,6 +141,11 @@ class EvalResult(BaseModel):
         description="whether the server's planner passed its plans through a safety layer; None where the server "
         "did not say (a run stopped before its end, or a file from before this field)",
     )
+    driving: DrivingSummary | None = Field(
+        None,
+        description="driving quality beyond collisions (route, lanes, rules, comfort, time to collision, fault, "
+        "nuPlan's and CARLA's scores), every term with its interval; None in results from before it",
+    )
     latency_ms: LatencySummary
     batching: Batching | None = None
     displacement: DisplacementSummary | None = None
@@ -171,6 +177,7 @@ class EvalResult(BaseModel):
             interventions_per_1000_miles=RatePer1000Miles.of(
                 sum(e.interventions for e in ordered), sum(e.miles for e in ordered)
             ),
+            driving=DrivingSummary.of(ordered),
             latency_ms=LatencySummary.of([ms for e in ordered for ms in e.step_latency_ms]),
             **fields,
         )

@@ -4,6 +4,14 @@ marked: a difference inside overlapping intervals is not a ranking."""
 
 from pydantic import BaseModel
 
+from model.evaluation.driving_summary import (
+    NUPLAN_MULTIPLIERS,
+    NUPLAN_WEIGHTED,
+    SUMMARY_TERMS,
+    DrivingSummary,
+    MeanInterval,
+    progress_vs_expert,
+)
 from model.evaluation.intervals import RatePer1000Miles
 from model.evaluation.lane_keeping import LaneKeepingResponse
 from model.evaluation.result import CollisionRates, EvalResult
@@ -37,6 +45,29 @@ def format_table(result: EvalResult) -> str:
         lines.append(
             f"{'interventions':<12}{safety.count:>7}{safety.miles:>10.3f}{safety.per_1000_miles:>13.1f}"
             f"{f'[{safety.ci95_low:.1f}, {safety.ci95_high:.1f}]':>26}  (plans the safety layer replaced)"
+        )
+    driving = result.driving
+    if driving is not None:
+        terms, fault = driving.terms, driving.at_fault_collisions_per_1000_miles
+        lines.append(
+            "driving (mean over episodes [95% bootstrap CI]): "
+            + ", ".join(f"{DRIVING_COLUMNS[k].split(' [')[0]} {terms[k].cell()}" for k in DRIVING_COLUMNS)
+            + f", at-fault collisions {fault.count} = {_rate_cell(fault)} /1000 mi"
+        )
+        lines.append(
+            "  per episode: "
+            + ", ".join(
+                f"{label} {terms[k].cell()}"
+                for k, label in (
+                    ("off_road_s", "off-road s"),
+                    ("off_lane_s", "off-lane s"),
+                    ("wrong_way_s", "wrong-way s"),
+                    ("speeding_s", "speeding s"),
+                    ("comfortable", "comfortable"),
+                    ("min_ttc_s", "min TTC s"),
+                )
+            )
+            + f"; red lights: {terms['red_lights_run'].cell()}"
         )
     if not result.complete:
         lines.append(
@@ -78,6 +109,8 @@ class TableRow(BaseModel):
     lane_keeping: LaneKeepingResponse | None = None
     total_overlaps_with: list[str]
     paper: str | None = None  # the published figure for this row (on l5kit, not ours), where one was given
+    driving: DrivingSummary | None = None  # None: a result from before the driving metrics
+    progress_vs_expert: MeanInterval | None = None  # against the expert's result over the same episodes, if given
 
 
 class ScenarioRow(BaseModel):
@@ -89,12 +122,14 @@ class ScenarioRow(BaseModel):
     miles: float
     collisions_per_1000_miles: CollisionRates
     interventions_per_1000_miles: RatePer1000Miles | None = None  # None: no safety layer
+    driving: DrivingSummary | None = None
 
 
 class Table(BaseModel):
     rows: list[TableRow]
     note: str = ""
     by_scenario: list[ScenarioRow] = []
+    metrics: bool = False  # a second table with every driving term (report --metrics)
 
     def write(self, path_without_suffix) -> str:
         """Writes PATH.md and PATH.json; returns the markdown."""
@@ -122,6 +157,7 @@ def scenario_rows(result: EvalResult) -> list[ScenarioRow]:
                 interventions_per_1000_miles=(
                     RatePer1000Miles.of(sum(e.interventions for e in episodes), miles) if layered else None
                 ),
+                driving=DrivingSummary.of(episodes),
             )
         )
     return rows
@@ -133,6 +169,7 @@ def table(
     note: str = "",
     paper: dict[str, str] | None = None,
     by_scenario: bool = False,
+    metrics: bool = False,
 ) -> Table:
     """One row per result, in the given order; ``lane_keeping``: one probe per result; ``paper``: row name ->
     the published figure, kept in a column of its own."""
@@ -148,6 +185,7 @@ def table(
     if unknown:
         raise ValueError(f"--paper names rows that are not in the table: {unknown}; the rows are {names}")
     probes: list[LaneKeepingResponse | None] = list(lane_keeping) if lane_keeping else [None] * len(results)
+    expert = _expert_of(results)
     rows = []
     for result, probe in zip(results, probes, strict=True):
         total = result.collisions_per_1000_miles.total
@@ -177,11 +215,72 @@ def table(
                 lane_keeping=probe,
                 total_overlaps_with=overlapping,
                 paper=paper.get(result.name),
+                driving=result.driving,
+                progress_vs_expert=(
+                    None
+                    if expert is None or result.driving is None
+                    else progress_vs_expert(result.episodes, expert.episodes)
+                ),
             )
         )
     return Table(
-        rows=rows, note=note, by_scenario=[row for r in results for row in scenario_rows(r)] if by_scenario else []
+        rows=rows,
+        note=note,
+        by_scenario=[row for r in results for row in scenario_rows(r)] if by_scenario else [],
+        metrics=metrics,
     )
+
+
+def _expert_of(results: list[EvalResult]) -> EvalResult | None:
+    """The expert's result among ``results`` (planner "expert"), the reference of progress vs the expert."""
+    return next((r for r in results if r.planner == "expert" and r.driving is not None), None)
+
+
+DRIVING_COLUMNS = {  # headline driving columns of the main and the scenario tables
+    "route_completion": "route completion [95% CI]",
+    "nuplan_score": "nuPlan score [95% CI]",
+    "carla_driving_score": "CARLA driving score [95% CI]",
+}
+
+
+def _driving_cells(driving: DrivingSummary | None) -> list[str]:
+    if driving is None:
+        return ["-"] * (len(DRIVING_COLUMNS) + 1)
+    rate = driving.at_fault_collisions_per_1000_miles
+    return [*(driving.terms[k].cell() for k in DRIVING_COLUMNS), f"{rate.count} = {_rate_cell(rate)}"]
+
+
+def _metrics_markdown(columns: list[tuple[str, DrivingSummary | None, MeanInterval | None]]) -> str:
+    """Every driving term (rows) of every planner or planner and scenario (columns), with its interval."""
+    head = ["driving term (mean [95% CI])", *(name for name, _, _ in columns)]
+    lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * len(columns)]
+
+    def row(label: str, cells: list[str]) -> None:
+        lines.append("| " + " | ".join([label, *cells]) + " |")
+
+    row("episodes", [str(d.episodes) if d else "-" for _, d, _ in columns])
+    for term in SUMMARY_TERMS:
+        row(term, [d.terms[term].cell() if d and term in d.terms else "-" for _, d, _ in columns])
+    for group, keys in (("nuplan_multipliers", NUPLAN_MULTIPLIERS), ("nuplan_weighted", NUPLAN_WEIGHTED)):
+        for key in keys:
+            row(
+                f"nuPlan {group.split('_')[1]}: {key}",
+                [d and getattr(d, group)[key].cell() or "-" for _, d, _ in columns],
+            )
+    row(
+        "at-fault collisions /1000 mi [95% CI, Garwood]",
+        [_rate_cell(d.at_fault_collisions_per_1000_miles) if d else "-" for _, d, _ in columns],
+    )
+    row(
+        "min TTC s: p5 / p50 / p95 of episodes",
+        [
+            " / ".join(f"{v:.2f}" for v in d.min_ttc_quantiles_s.values()) if d and d.min_ttc_quantiles_s else "-"
+            for _, d, _ in columns
+        ],
+    )
+    if any(p is not None for _, _, p in columns):
+        row("progress vs expert (same episodes)", [p.cell() if p else "-" for _, _, p in columns])
+    return "\n".join(lines) + "\n"
 
 
 def markdown(data: Table) -> str:
@@ -200,6 +299,9 @@ def markdown(data: Table) -> str:
     ]
     if layered:  # a safety layer replaced plans somewhere: how often, beside the collisions it is there to avoid
         head.append("plans replaced /1000 mi [95% CI]")
+    driven = any(row.driving is not None for row in data.rows)
+    if driven:
+        head += [*DRIVING_COLUMNS.values(), "at-fault collisions /1000 mi [95% CI]"]
     published = any(row.paper is not None for row in data.rows)
     if published:
         head.append(PAPER_COLUMN)
@@ -223,6 +325,8 @@ def markdown(data: Table) -> str:
         if layered:
             replaced = row.interventions_per_1000_miles
             cells.append("-" if replaced is None else f"{replaced.count} = {_rate_cell(replaced)}")
+        if driven:
+            cells += _driving_cells(row.driving)
         if published:
             cells.append(row.paper or "-")
         if probed:
@@ -234,6 +338,10 @@ def markdown(data: Table) -> str:
     text = "\n".join(lines) + "\n"
     if data.by_scenario:
         text += "\n" + _scenario_markdown(data.by_scenario)
+    if data.metrics:
+        columns = [(row.name, row.driving, row.progress_vs_expert) for row in data.rows]
+        columns += [(f"{row.name}: {row.scenario}", row.driving, None) for row in data.by_scenario]
+        text += "\n" + _metrics_markdown(columns)
     return text + (f"\n{data.note}\n" if data.note else "")
 
 
@@ -241,6 +349,8 @@ def _scenario_markdown(rows: list[ScenarioRow]) -> str:
     layered = any(row.interventions_per_1000_miles is not None for row in rows)
     head = ["planner", "scenario", "episodes", "miles", "collisions f/s/r", "total /1000 mi [95% CI]"]
     head += ["plans replaced /1000 mi [95% CI]"] if layered else []
+    driven = any(row.driving is not None for row in rows)
+    head += [*DRIVING_COLUMNS.values(), "at-fault collisions /1000 mi [95% CI]"] if driven else []
     lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2)]
     for row in rows:
         rates = row.collisions_per_1000_miles
@@ -255,6 +365,8 @@ def _scenario_markdown(rows: list[ScenarioRow]) -> str:
         if layered:
             replaced = row.interventions_per_1000_miles
             cells.append("-" if replaced is None else f"{replaced.count} = {_rate_cell(replaced)}")
+        if driven:
+            cells += _driving_cells(row.driving)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
