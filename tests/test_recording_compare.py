@@ -8,15 +8,14 @@ from __future__ import annotations
 
 import signal
 import subprocess
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 from child_processes import marked_env, read_line_containing, wait_gone
-from conftest import under_ci
-from headless_chromium import HeadlessChromium, chromium_executable, colour_fraction, save_png
+from headless_chromium import HeadlessChromium, colour_fraction, save_png
 from test_recording import action, observation
+from test_recording_browser import browser as browser  # the module's Chromium, or a skip without it
 
 from bcssn_sim.run.processes import cli_command
 from bridge.endpoints import free_port
@@ -56,18 +55,6 @@ def test_the_combined_recording_holds_both_runs_on_the_same_steps(two_runs: tupl
         if chunk.entity_path.endswith("/ep0/plan"):
             steps[side] |= set(chunk.to_record_batch().column("step").to_pylist())
     assert steps["a"] == steps["b"] == set(range(12))
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[HeadlessChromium]:
-    executable = chromium_executable()
-    if executable is None:
-        message = "chromium is not installed (make browser-toolchain installs Debian's chromium)"
-        if under_ci():
-            pytest.fail(message)
-        pytest.skip(message)
-    with HeadlessChromium(executable) as chromium:
-        yield chromium
 
 
 @pytest.mark.browser
