@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from bcssn_sim.run.config import RunConfig
 from bcssn_sim.run.dispatch import Dispatcher, DispatchOutcome, EpisodeTarget
-from bcssn_sim.run.processes import ServerStartError, child_env, cli_command, serving
+from bcssn_sim.run.processes import ServerStartError, child_env, cli_command, server_command, serving
 from bridge.endpoints import free_endpoint
 from model.evaluation.displacement import DisplacementSummary
 from model.evaluation.episodes import EpisodeMetrics
@@ -29,33 +29,12 @@ from model.evaluation.result import EPISODE_SETTINGS, Batching, EvalResult, Prog
 from model.evaluation.table import format_table
 from model.files import CheckpointDigests
 from server.children import tied
-from server.settings import ServedSettings, ready_line_planner
+from server.settings import ready_line_planner
 
 if TYPE_CHECKING:  # the server module (and Zenoh) is imported only once a run has ended
     from server.server import ServerStats
 
 P = ParamSpec("P")
-
-
-SETTINGS_FILE = "server-settings.json"
-
-
-def server_command(config: RunConfig, endpoint: str, scratch: Path, reference_planner: str | None = None) -> list[str]:
-    """``serve`` with this run's server settings and planner runtime, handed explicitly in a file in ``scratch``
-    (nothing through the environment), its figures written to ``scratch/server.json`` on exit."""
-    settings = ServedSettings(
-        server=config.server_settings(endpoint, reference_planner), planner_runtime=config.server_runtime()
-    )
-    (scratch / SETTINGS_FILE).write_text(settings.model_dump_json(indent=1))
-    return cli_command(
-        "serve",
-        "--settings",
-        str(scratch / SETTINGS_FILE),
-        "--stats-json",
-        str(scratch / "server.json"),
-        "--log-level",
-        "WARNING",
-    )
 
 
 def world_command(config: RunConfig, endpoint: str, worlds: int, process_index: int) -> list[str]:

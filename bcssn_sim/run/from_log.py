@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from bcssn_sim.run.config import RunConfig
-from bcssn_sim.run.processes import serving
+from bcssn_sim.run.processes import server_command, serving
 from bridge.endpoints import free_endpoint
 from model.evaluation.episodes import EpisodeMetrics
 from model.evaluation.result import EvalResult, RunSettings
@@ -71,8 +71,6 @@ def run_from_log(config: RunConfig, default_name: str = SCENARIO_PREFIX) -> int:
     if not logged:
         print(f"bcssn-sim eval --from-log: {config.from_log} holds no episode with a map and a step", file=sys.stderr)
         return 2
-    from bcssn_sim.run.closed_loop import server_command
-
     endpoint = config.listen or free_endpoint()
     done: list[EpisodeMetrics] = []
     failed: list[int] = []

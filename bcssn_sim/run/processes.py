@@ -9,16 +9,39 @@ import subprocess
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
+from bcssn_sim.run.config import RunConfig
 from server.children import tied
-from server.settings import is_ready_line
+from server.settings import ServedSettings, is_ready_line
 
 SERVER_READY_TIMEOUT_S = 120.0
 
 
 def cli_command(*args: str) -> list[str]:
     return [sys.executable, "-m", "bcssn_sim.cli", *args]
+
+
+SETTINGS_FILE = "server-settings.json"
+
+
+def server_command(config: RunConfig, endpoint: str, scratch: Path, reference_planner: str | None = None) -> list[str]:
+    """``serve`` with this run's server settings and planner runtime, handed explicitly in a file in ``scratch``
+    (nothing through the environment), its figures written to ``scratch/server.json`` on exit."""
+    settings = ServedSettings(
+        server=config.server_settings(endpoint, reference_planner), planner_runtime=config.server_runtime()
+    )
+    (scratch / SETTINGS_FILE).write_text(settings.model_dump_json(indent=1))
+    return cli_command(
+        "serve",
+        "--settings",
+        str(scratch / SETTINGS_FILE),
+        "--stats-json",
+        str(scratch / "server.json"),
+        "--log-level",
+        "WARNING",
+    )
 
 
 def constant_velocity_serve_command(endpoint: str, log_level: str = "WARNING") -> list[str]:
