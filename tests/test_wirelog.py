@@ -212,3 +212,24 @@ def test_an_eval_with_record_wire_replans_bit_for_bit_with_bcssn_on_one_thread(t
     result = json.loads(out.read_text())
     assert sum(len(e["steps"]) for e in result["episodes"]) >= 100
     assert result["version_differences"] == []
+
+
+def test_wirelog_lists_the_episodes_and_exports_them_as_l5kit_datasets(
+    expert_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from model.data.dataset_dir import open_dataset
+
+    assert main(["wirelog", str(expert_log), "--json", "--l5kit", str(tmp_path / "l5kit")]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    episodes = read_episodes(expert_log)
+    assert [(r["world_id"], r["episode_id"], r["steps"]) for r in rows] == [
+        (e.world_id, e.episode_id, len(e.steps)) for e in episodes
+    ]
+    for row, episode in zip(rows, episodes, strict=True):
+        data = open_dataset(row["l5kit"])
+        assert len(data.frames) == len(episode.steps)  # one frame per answered observation
+
+
+def test_wirelog_of_no_log_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["wirelog", str(tmp_path)]) == 2
+    assert "no wire log at" in capsys.readouterr().err

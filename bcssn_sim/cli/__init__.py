@@ -27,6 +27,7 @@ from bcssn_sim.cli import (
     secure_setup,
     serve,
     train,
+    wirelog,
     world,
 )
 from bcssn_sim.cli import eval as eval_command
@@ -48,6 +49,7 @@ COMMANDS: dict[str, ModuleType] = {
     "secure-setup": secure_setup,
     "protocol": protocol,
     "csharp-client": csharp_client,
+    "wirelog": wirelog,
 }
 
 
