@@ -27,12 +27,11 @@ def run(args: argparse.Namespace) -> int:
     from bcssn_sim.run.from_log import export_l5kit
     from server.wirelog import WireLogError, log_files, read_episodes
 
-    if not args.log.exists() or not log_files(args.log):
-        print(f"bcssn-sim wirelog: no wire log at {args.log}", file=sys.stderr)
-        return 2
     try:
+        if not args.log.exists() or not log_files(args.log):
+            raise WireLogError(f"no wire log at {args.log}")
         episodes = read_episodes(args.log)
-    except WireLogError as exc:
+    except WireLogError as exc:  # not a log, or one cut inside its header: one line, exit 2
         print(f"bcssn-sim wirelog: {exc}", file=sys.stderr)
         return 2
     rows = []
