@@ -32,7 +32,6 @@ from unity_protocol.messages import (
     AgentLabel,
     CameraFrame,
     CollisionType,
-    EpisodeEnd,
     Observation,
     PixelDetection,
     SafetyVerdict,
@@ -117,15 +116,7 @@ def record_episode(
                 counts[kind] = counts.get(kind, 0) + 1
         recorder.log_episode_end(
             world_id,
-            EpisodeEnd(
-                world_id=world_id,
-                episode_id=episode_id,
-                scenario=f"scenario-{episode_id}",
-                seed=100 + episode_id,
-                steps=steps,
-                miles=steps * 1.0 / 1609.344,
-                collisions=counts,
-            ),
+            synthetic.episode_end(world_id, episode_id, steps, f"scenario-{episode_id}", 100 + episode_id, counts),
             PLANNER,
         )
 
@@ -302,15 +293,7 @@ def test_an_episode_known_only_from_its_steps_and_end_is_summarised(tmp_path: Pa
             recorder.log_step(obs, action(obs))
         recorder.log_episode_end(
             "w0",
-            EpisodeEnd(
-                world_id="w0",
-                episode_id=3,
-                scenario="cut-in",
-                seed=9,
-                steps=4,
-                miles=0.0,
-                collisions={CollisionType.REAR: 1},
-            ),
+            synthetic.episode_end("w0", 3, 4, "cut-in", 9, {CollisionType.REAR: 1}),
             PLANNER,
         )
     (episode,) = summarize_recording(path).episodes

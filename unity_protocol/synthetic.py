@@ -14,6 +14,7 @@ from unity_protocol import messages
 
 STEP_S = 0.1
 SPEED_MPS = 10.0
+METRES_PER_MILE = 1609.344
 
 
 def forward_camera(
@@ -54,6 +55,26 @@ def observation(
             for i, kind in enumerate(collisions)
         ],
         camera=camera,
+    )
+
+
+def episode_end(
+    world_id: str,
+    episode_id: int,
+    steps: int,
+    scenario: str = "synthetic",
+    seed: int = 0,
+    collisions: dict[messages.CollisionType, int] | None = None,
+) -> messages.EpisodeEnd:
+    """The world's report after ``steps`` steps of the synthetic drive (1 m a step, so its miles follow)."""
+    return messages.EpisodeEnd(
+        world_id=world_id,
+        episode_id=episode_id,
+        scenario=scenario,
+        seed=seed,
+        steps=steps,
+        miles=steps * STEP_S * SPEED_MPS / METRES_PER_MILE,
+        collisions=collisions or {},
     )
 
 
