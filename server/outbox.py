@@ -10,6 +10,7 @@ drop, and an ErrorMessage's reply before the same refusal on the world's error k
 import logging
 import queue
 import threading
+import time
 from typing import Any
 
 import zenoh
@@ -33,6 +34,8 @@ class Outbox:
         self._queue: queue.Queue[tuple[Any, str, bytes] | None] = queue.Queue(maxsize=capacity)
         self._closed = threading.Lock()  # held once closed: a send either queues before the close, or runs inline
         self._is_closed = False
+        self._deadline_s: float | None = None  # set by close: what is still queued after it is dropped
+        self.dropped = 0
         self._thread = threading.Thread(target=self._run, name="bcssn-server-outbox", daemon=True)
         self._thread.start()
 
@@ -43,16 +46,20 @@ class Outbox:
     def put(self, key: str, payload: bytes) -> None:
         self._send((None, key, payload))
 
-    def close(self, timeout_s: float = 10.0) -> None:
-        """Send everything queued so far, then stop the thread (waits at most ``timeout_s`` for it)."""
+    def close(self, timeout_s: float = 1.0) -> None:
+        """Send what is queued for at most ``timeout_s``, drop the rest (a stop must not wait for a backlog; a
+        dropped query ends for its querier with no reply), then stop the thread."""
         with self._closed:
             if self._is_closed:
                 return
             self._is_closed = True
+            self._deadline_s = time.monotonic() + timeout_s
             self._queue.put(_CLOSE)
-        self._thread.join(timeout=timeout_s)
+        self._thread.join(timeout=timeout_s + 1.0)
         if self._thread.is_alive():
-            log.warning("the outbox did not empty in %.0f s; its last messages may be lost", timeout_s)
+            log.warning("the outbox did not stop in %.1f s; its last messages may be lost", timeout_s)
+        if self.dropped:
+            log.warning("the stopping server dropped %d unsent replies and puts", self.dropped)
 
     def _send(self, message: tuple[Any, str, bytes]) -> None:
         with self._closed:
@@ -63,6 +70,9 @@ class Outbox:
 
     def _run(self) -> None:
         while (message := self._queue.get()) is not _CLOSE:
+            if self._deadline_s is not None and time.monotonic() > self._deadline_s:
+                self.dropped += 1
+                continue
             try:
                 _deliver(self._session, message)
             except Exception:  # a bug here must not stop the replies of every other world

@@ -15,6 +15,7 @@ subscribers and queries are ACL'd like the rest; the ACL has no per-user key tem
 gets its own rule, subject and policy.
 """
 
+import base64
 import json
 import os
 import secrets
@@ -117,8 +118,9 @@ def make_throwaway_pki(directory: Path) -> Certificates:
     return certs
 
 
-def router_config(listen: list[str], certs: Certificates, users_file: Path, world_ids: list[str]) -> dict:
-    """The server's session: a TLS router, user/password for everyone, and the per-world ACL."""
+def router_config(listen: list[str], certs: Certificates, users_file: Path | str, world_ids: list[str]) -> dict:
+    """The server's session: a TLS router, user/password for everyone, and the per-world ACL. Relative paths are
+    read relative to the config file (``bridge.session.zenoh_config``)."""
     rules = [
         _rule(f"world-{w}", ["ingress", "egress"], ALL_MESSAGES, [f"{keys.PREFIX}/world/{w}/**"]) for w in world_ids
     ]
@@ -171,37 +173,61 @@ def router_config(listen: list[str], certs: Certificates, users_file: Path, worl
 
 
 def client_config(connect: list[str], ca: Path, user: str, password: str) -> dict:
-    """A world's (or a second server's) session: trusts only ``ca``, checks the server's name, logs in."""
+    """A world's (or a second server's) session: trusts only ``ca`` (its certificate inside the file, so that the
+    file alone is what a world machine needs), checks the server's name, logs in."""
+    ca_base64 = base64.b64encode(Path(ca).read_bytes()).decode()
     return {
         "mode": "client",
         "connect": {"endpoints": connect},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
-            "link": {"tls": {"root_ca_certificate": str(ca), "verify_name_on_connect": True}},
+            "link": {"tls": {"root_ca_certificate_base64": ca_base64, "verify_name_on_connect": True}},
             "auth": {"usrpwd": {"user": user, "password": password}},
         },
     }
 
 
+def validate_user_name(world_id: str) -> None:
+    """A world id is also its Zenoh user name: a valid world id without ':' (the passwords file's separator)."""
+    keys.validate_world_id(world_id)
+    if ":" in world_id:
+        raise ValueError(f"world id {world_id!r} cannot be a Zenoh user name (no ':'): pick another world id")
+    if world_id == SERVER_USER:
+        raise ValueError(f"{SERVER_USER!r} is the server's user name; pick another world id")
+
+
 def write_secure_setup(
     out: Path, world_ids: list[str], listen: str, certs: Certificates | None = None
 ) -> dict[str, Path]:
-    """Write ``server.json5``, ``users.txt`` (mode 600) and one ``world-{id}.json5`` per world into ``out``
-    (a throwaway PKI under ``out/pki`` unless ``certs`` are given). Returns name -> path."""
+    """One folder per machine role under ``out``, each complete on its own, naming files by relative paths:
+
+    - ``server/``: ``server.json5``, ``users.txt`` (every password), the server's certificate and key, the CA's
+      certificate: the server machine's;
+    - ``worlds/``: one ``world-{id}.json5`` per world, holding the CA's certificate inline and that world's
+      password alone: hand each world its own file;
+    - ``ca/``: the throwaway CA's key and certificate (unless ``certs`` are given): keep it, hand it to nobody.
+
+    Files with secrets are mode 600. Returns name -> path (``server``, ``users``, ``ca``, and each world id)."""
     for world_id in world_ids:
-        keys.validate_world_id(world_id)
-    if SERVER_USER in world_ids:
-        raise ValueError(f"{SERVER_USER!r} is the server's user name; pick another world id")
-    out.mkdir(parents=True, exist_ok=True)
-    certs = certs or make_throwaway_pki(out / "pki")
+        validate_user_name(world_id)
+    server_dir, worlds_dir = out / "server", out / "worlds"
+    for directory in (server_dir, worlds_dir):
+        directory.mkdir(parents=True, exist_ok=True)
+    certs = certs or make_throwaway_pki(out / "ca")
+    local = Certificates(
+        ca=server_dir / "ca-cert.pem", cert=server_dir / "server-cert.pem", key=server_dir / "server-key.pem"
+    )
+    for given, copy in ((certs.ca, local.ca), (certs.cert, local.cert), (certs.key, local.key)):
+        _write_private(copy, Path(given).read_text())
     passwords = {name: secrets.token_urlsafe(18) for name in [SERVER_USER, *world_ids]}
-    users = out / "users.txt"
+    users = server_dir / "users.txt"
     _write_private(users, "".join(f"{name}:{password}\n" for name, password in passwords.items()))
-    written = {"users": users, "server": out / "server.json5"}
-    _write_private(written["server"], json.dumps(router_config([listen], certs, users, world_ids), indent=2))
+    relative = Certificates(ca=Path(local.ca.name), cert=Path(local.cert.name), key=Path(local.key.name))
+    written = {"users": users, "server": server_dir / "server.json5", "ca": local.ca}
+    _write_private(written["server"], json.dumps(router_config([listen], relative, users.name, world_ids), indent=2))
     for name in world_ids:
-        path = written[name] = out / f"world-{name}.json5"
-        _write_private(path, json.dumps(client_config([listen], certs.ca, name, passwords[name]), indent=2))
+        path = written[name] = worlds_dir / f"world-{name}.json5"
+        _write_private(path, json.dumps(client_config([listen], local.ca, name, passwords[name]), indent=2))
     return written
 
 

@@ -10,9 +10,11 @@ world's step is refused for that world alone. If the loop itself cannot go on, `
 ``wait()`` returns, so that the process exits non-zero instead of living on deaf.
 """
 
+import ctypes
+import ctypes.util
+import dataclasses
 import logging
 import os
-import queue
 import socket
 import threading
 import time
@@ -30,16 +32,17 @@ import zenoh
 from pydantic import BaseModel
 
 from bridge.convert import road_map_from_message
-from bridge.session import open_session
+from bridge.session import access_control_enabled, open_session
 from model.planners.base import Planner, planner_raster_config
 from model.raster import rasterize
 from model.scene import RoadMap
+from server.inbox import Inbox, InboxLimits
 from server.outbox import Outbox
 from server.pipeline import PlannerError, PlanningPipeline, StepRequest, StepResult, has_safety_layer
 from server.settings import ServerSettings
 from server.worlds import WorldRegistry, WorldState
 from unity_protocol import keys
-from unity_protocol.codec import decode, encode, map_content_hash, peek_header
+from unity_protocol.codec import decode, encode, map_content_hash
 from unity_protocol.errors import ErrorCode, ProtocolError, bounded
 from unity_protocol.messages import (
     MAX_INT32,
@@ -60,6 +63,10 @@ log = logging.getLogger(__name__)
 
 CAPABILITIES = ["lockstep", "streaming", "camera-perception", "batched-planning", "server-scoped-keys", "map-reuse"]
 SWEEP_INTERVAL_S = 1.0
+REFUSED_QUERIES_KEPT = 256
+"""Over-quota queries kept to be answered rate_limited; past that they end unanswered (the querier times out)."""
+TRIM_AFTER_BYTES = 64 * 1024 * 1024
+"""Payload bytes handled since the last trim after which the loop returns the C heap's free memory."""
 _EXPECTED = {
     "hello": WorldHello,
     "step": Observation,
@@ -73,7 +80,7 @@ _EXPECTED = {
 class _Event:
     """Something a Zenoh callback saw. ``query`` is set for requests that expect a reply."""
 
-    kind: str  # info | hello | step | map | episode | observation | alive | gone
+    kind: str  # info | info-unscoped | hello | step | map | episode | observation
     key: str
     payload: bytes | None = None
     query: Any = None
@@ -109,26 +116,35 @@ class ServerStats(BaseModel):
         path.write_text(self.model_dump_json(indent=2))
 
 
-class _RefusalLog:
-    """One short line per (world, code) per second, with a count of what it did not print: a client's errors
-    are the client's, and a flood of them must not become a flood of log."""
+class _Throttle:
+    """At most one line per key per ``interval_s``, and at most ``per_interval`` lines of all keys together,
+    each with a count of what it did not print: what senders cause must not become a flood of log."""
 
-    def __init__(self, interval_s: float = 1.0) -> None:
-        self.interval_s = interval_s
-        self._last: dict[tuple[str, str], tuple[float, int]] = {}
+    def __init__(self, interval_s: float = 1.0, per_interval: int = 20) -> None:
+        self.interval_s, self.per_interval = interval_s, per_interval
+        self._last: dict[tuple[str, ...], tuple[float, int]] = {}
+        self._window_s, self._in_window, self._over = -float("inf"), 0, 0
 
-    def __call__(self, world_id: str, error: ProtocolError, leaf: str) -> None:
-        key = (world_id, error.code.value)
+    def __call__(self, key: tuple[str, ...]) -> str | None:
+        """None: do not print; else the suffix to print (a count of the lines held back, or "")."""
         now = time.monotonic()
         last, suppressed = self._last.get(key, (-float("inf"), 0))
         if now - last < self.interval_s:
             self._last[key] = (last, suppressed + 1)
-            return
-        if len(self._last) > 10_000:  # world ids are the sender's choice: bound the table too
+            return None
+        if now - self._window_s >= self.interval_s:
+            self._window_s, self._in_window = now, 0
+        if self._in_window >= self.per_interval:  # many keys at once (a sender inventing world ids): count them
+            self._over += 1
+            self._last[key] = (last, suppressed + 1)
+            return None
+        self._in_window += 1
+        if len(self._last) > 10_000:  # keys are the senders' choice: bound the table too
             self._last.clear()
         self._last[key] = (now, 0)
-        more = f" (+{suppressed} more like it)" if suppressed else ""
-        log.warning("refused %s from world %s: %s%s", leaf, world_id, error, more)
+        held = suppressed + self._over
+        self._over = 0
+        return f" (+{held} more lines held back)" if held else ""
 
 
 class Server:
@@ -156,8 +172,16 @@ class Server:
         self._safety_checks: Counter[str] = Counter()
         self.refusals: dict[str, int] = {}
         self.failure: BaseException | None = None
-        self._refusal_log = _RefusalLog()
-        self._events: queue.Queue[_Event] = queue.Queue()
+        self._log_throttle = _Throttle()
+        limits = settings.model_dump(include={f.name for f in dataclasses.fields(InboxLimits)})
+        self._events: Inbox[_Event] = Inbox(InboxLimits(**limits))
+        # filled by callbacks, emptied by the loop, under _side_lock: what the inbox refused, and presence changes
+        self._side_lock = threading.Lock()
+        self._refused_queries: deque[tuple[_Event, ProtocolError]] = deque(maxlen=REFUSED_QUERIES_KEPT)
+        self._refused_puts: Counter[str] = Counter()  # source -> puts dropped unread since the last report
+        self._presence: dict[str, tuple[bool, bool]] = {}  # world id -> (a token went, alive now)
+        self._bytes_since_trim = 0
+        self.unscoped_hello = False  # set by start: the 1.0 hello on server/info is accepted
         self._stop = threading.Event()
         self._stop_asked = False  # set by request_stop: a plain flag, so that a signal handler takes no lock
         self._session: zenoh.Session | None = None
@@ -170,7 +194,20 @@ class Server:
     def start(self) -> "Server":
         s = self.settings
         listen = s.listen_endpoints
-        self._session = open_session(s.zenoh_mode, listen=listen, connect=s.connect or None, config_file=s.zenoh_config)
+        acl = access_control_enabled(s.zenoh_config)
+        if acl and s.unscoped_hello:
+            raise ValueError(
+                "unscoped_hello is refused under an ACL: a hello on server/info names any world id, and the ACL "
+                "lets every world query server/**; worlds say hello on their own keys"
+            )
+        self.unscoped_hello = self.serves_unscoped and (s.unscoped_hello if s.unscoped_hello is not None else not acl)
+        self._session = open_session(
+            s.zenoh_mode,
+            listen=listen,
+            connect=s.connect or None,
+            config_file=s.zenoh_config,
+            max_message_bytes=s.max_message_bytes,
+        )
         self._outbox = Outbox(self._session)
         try:
             self._entities = self._declare(self._session)
@@ -180,12 +217,13 @@ class Server:
         self._thread = threading.Thread(target=self._loop, name="bcssn-server-loop", daemon=True)
         self._thread.start()
         log.info(
-            "server %s listening on %s (mode %s), planner %s, unscoped keys %s",
+            "server %s listening on %s (mode %s), planner %s, unscoped keys %s, hello on server/info %s",
             self.server_id,
-            listen or "-",
+            listen if listen is not None else "the config file's endpoints",
             s.zenoh_mode,
             self.planner.name,
             "served" if self.serves_unscoped else "not served",
+            "accepted" if self.unscoped_hello else "refused",
         )
         return self
 
@@ -203,7 +241,7 @@ class Server:
             queries.update({keys.all_worlds(leaf, scope): leaf for leaf in ("hello", "map", "step", "episode")})
             puts.update({keys.all_worlds(leaf, scope): leaf for leaf in ("map", "observation")})
         if self.serves_unscoped:
-            queries[keys.SERVER_INFO] = "info"
+            queries[keys.SERVER_INFO] = "info-unscoped"
         return [
             *(session.declare_queryable(key, self._enqueue_query(kind)) for key, kind in queries.items()),
             *(session.declare_subscriber(key, self._enqueue_sample(kind)) for key, kind in puts.items()),
@@ -212,12 +250,17 @@ class Server:
         ]
 
     def stop(self) -> None:
+        """Within about two seconds whatever the backlog: the loop ends after the event it is handling, what is
+        still in the inbox is dropped, and the outbox sends for at most a second."""
         self._stop.set()
         if self._thread is not None:
-            self._thread.join(timeout=10)
+            self._thread.join(timeout=1.0)  # a batch the planner is still planning goes on, without its replies
             self._thread = None
+        dropped = self._events.clear()
+        if dropped:
+            log.warning("the stopping server dropped %d messages it had not handled", dropped)
         if self._outbox is not None:  # after the loop: what it answered still goes out, before the session closes
-            self._outbox.close()
+            self._outbox.close(timeout_s=0.5)
         for entity in self._entities:
             entity.undeclare()
         self._entities = []
@@ -279,38 +322,81 @@ class Server:
             worlds=len(self.worlds),
         )
 
+    def inbox_stats(self) -> dict[str, int]:
+        """What the inbox holds now and what it refused, by reason (for tests and benchmarks)."""
+        return {"queued": len(self._events), "queued_bytes": self._events.queued_bytes, **self._events.refused}
+
     # Zenoh callbacks: enqueue only ----------------------------------------------------------------
+    # A callback offers its event to the inbox, which copies the payload out of Zenoh only when the sender is
+    # within its quotas; what is refused is counted (puts) or kept to be answered rate_limited (queries).
     def _enqueue_query(self, kind: str) -> Callable[[zenoh.Query], None]:
         def on_query(query: zenoh.Query) -> None:
-            payload = query.payload.to_bytes() if query.payload is not None else None
-            self._events.put(_Event(kind, str(query.key_expr), payload, query))
+            key, zbytes = str(query.key_expr), query.payload
+            nbytes = len(zbytes) if zbytes is not None else 0
+            refused = self._events.offer(
+                _source_of(key),
+                nbytes,
+                lambda: _Event(kind, key, zbytes.to_bytes() if zbytes is not None else None, query),
+            )
+            if refused:
+                with self._side_lock:
+                    self._refused_queries.append((_Event(kind, key, None, query), self._refusal(refused, nbytes)))
 
         return on_query
 
     def _enqueue_sample(self, kind: str) -> Callable[[zenoh.Sample], None]:
-        return lambda sample: self._events.put(_Event(kind, str(sample.key_expr), sample.payload.to_bytes()))
+        def on_sample(sample: zenoh.Sample) -> None:
+            key, zbytes = str(sample.key_expr), sample.payload
+            source = _source_of(key)
+            refused = self._events.offer(
+                source, len(zbytes), lambda: _Event(kind, key, zbytes.to_bytes()), replaceable=kind == "observation"
+            )
+            if refused:
+                with self._side_lock:
+                    self._refused_puts[source] += 1
+
+        return on_sample
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        kind = "alive" if sample.kind == zenoh.SampleKind.PUT else "gone"
-        self._events.put(_Event(kind, str(sample.key_expr)))
+        """Presence changes are folded per world (did a token go; is one there now), so that they cost nothing
+        per change and none is lost: a world's state is freed when a token went, whatever came after."""
+        alive = sample.kind == zenoh.SampleKind.PUT
+        try:
+            world_id = keys.world_id_of(str(sample.key_expr))
+        except ValueError:
+            return
+        with self._side_lock:
+            went, _ = self._presence.get(world_id, (False, False))
+            self._presence[world_id] = (went or not alive, alive)
+        self._events.notify()
+
+    def _refusal(self, reason: str, nbytes: int) -> ProtocolError:
+        if reason == "oversized":
+            return ProtocolError(
+                ErrorCode.OVERSIZED,
+                f"message of {nbytes} bytes exceeds the limit of {self.settings.max_message_bytes}",
+            )
+        what = {
+            "source_pending": f"more than {self.settings.world_pending} of this world's messages are waiting",
+            "source_rate": f"over this world's quota of {self.settings.world_messages_per_s:g} messages and "
+            f"{self.settings.world_bytes_per_s} bytes per second",
+        }.get(reason, "the server's inbox is full")
+        return ProtocolError(ErrorCode.RATE_LIMITED, f"{what}: dropped unread; slow down")
 
     # the loop --------------------------------------------------------------------------------------
     def _loop(self) -> None:
         try:
             while not self._stop.is_set():
                 self._sweep()
-                try:
-                    events = [self._events.get(timeout=0.1)]
-                except queue.Empty:
+                self._answer_refused()
+                self._apply_presence()
+                was_idle = len(self._events) == 0
+                if not self._events.wait(0.1):
                     continue
-                if self.settings.batch_window_ms > 0:
+                if was_idle and self.settings.batch_window_ms > 0:  # let near-simultaneous requests meet
                     time.sleep(self.settings.batch_window_ms / 1e3)
-                while True:
-                    try:
-                        events.append(self._events.get_nowait())
-                    except queue.Empty:
-                        break
-                self._handle(events)
+                self._apply_presence()
+                self._handle(self._events.take_round())
         except BaseException as exc:  # every known fault is handled per event; this is a bug in the loop itself
             log.critical("the planning loop failed; the server stops (exit non-zero)", exc_info=True)
             self.failure = exc
@@ -321,16 +407,61 @@ class Server:
         if now < self._next_sweep_s:
             return
         self._next_sweep_s = now + SWEEP_INTERVAL_S
+        self._trim_after_burst()
         for world_id in self.worlds.forget_idle(now):
-            log.info(
-                "world %s sent nothing for %.0f s and holds no liveliness token; its state is freed",
-                world_id,
-                self.settings.idle_timeout_s,
-            )
+            if (more := self._log_throttle(("idle",))) is not None:
+                log.info(
+                    "world %s sent nothing for %.0f s and holds no liveliness token; its state is freed%s",
+                    world_id,
+                    self.settings.idle_timeout_s,
+                    more,
+                )
+        with self._side_lock:
+            dropped, self._refused_puts = self._refused_puts, Counter()
+        for source, count in dropped.items():  # one rate_limited error per world and second, with the count
+            error = ProtocolError(ErrorCode.RATE_LIMITED, f"{count} messages dropped unread in the last second")
+            self._send_error(_valid_world_id(source), error, None, source, None, None, "put")
+
+    def _answer_refused(self) -> None:
+        """Answer the queries the inbox refused unread: oversized as any refusal; rate_limited as the reply, and on
+        the world's error key once a second with a count (``_sweep``)."""
+        with self._side_lock:
+            refused = list(self._refused_queries)
+            self._refused_queries.clear()
+        for event, error in refused:
+            world_id = _valid_world_id(_source_of(event.key))
+            if error.code != ErrorCode.RATE_LIMITED:
+                self._send_error(world_id, error, event.query, event.key, None, None, event.kind)
+                continue
+            self._count_refusal(world_id, error, event.kind)
+            self._reply(event.query, event.key, encode(_error_message(world_id, error, event.key, None, None)))
+            if world_id is not None:
+                with self._side_lock:
+                    self._refused_puts[world_id] += 1
+
+    def _apply_presence(self) -> None:
+        with self._side_lock:
+            changes, self._presence = self._presence, {}
+        for world_id, (went, alive) in changes.items():
+            if went and self.worlds.set_alive(world_id, False):
+                if (more := self._log_throttle(("gone",))) is not None:
+                    log.info("world %s is gone; its state is freed%s", world_id, more)
+            if alive:
+                self.worlds.set_alive(world_id, True)
+
+    def _trim_after_burst(self) -> None:
+        """Once a second after a burst of large payloads, hand the C heap's free pages back to the system (glibc
+        keeps them in its arenas otherwise, and a flood's RSS stayed for good; bench/flood.py measures it)."""
+        if self._bytes_since_trim >= TRIM_AFTER_BYTES:
+            self._bytes_since_trim = 0
+            _malloc_trim()
 
     def _handle(self, events: list[_Event]) -> None:
         steps: dict[str, list[_PendingStep]] = {}
         for event in events:
+            if self._stop.is_set():  # a stop does not wait for the backlog
+                return
+            self._bytes_since_trim += len(event.payload or b"")
             try:
                 pending = self._dispatch(event)
             except ProtocolError as exc:
@@ -348,14 +479,19 @@ class Server:
         self._plan([p for queued in steps.values() for p in queued])
 
     def _dispatch(self, event: _Event) -> _PendingStep | None:
-        if event.kind in ("alive", "gone"):
-            self._on_presence(event)
-            return None
-        if event.kind == "info":
+        if event.kind in ("info", "info-unscoped"):
             self._on_info(event)
             return None
         world_id = _world_id(event.key)
         message = self._decode(event.payload)
+        try:
+            return self._dispatch_message(event, world_id, message)
+        except ProtocolError as exc:  # what the refusal quotes, from the message decoded once
+            if exc.header is None:
+                exc.header = {"body": message.model_dump(include={"episode_id", "step"})}
+            raise
+
+    def _dispatch_message(self, event: _Event, world_id: str, message: Message) -> _PendingStep | None:
         expected = _EXPECTED[event.kind]
         if not isinstance(message, expected):
             raise ProtocolError(
@@ -420,7 +556,14 @@ class Server:
 
     def _on_info(self, event: _Event) -> None:
         if event.payload:  # the 1.0 handshake: a hello on server/info
-            hello = self._decode(event.payload)
+            hello = self._decode(event.payload)  # first: another major version is told so
+            if event.kind != "info-unscoped" or not self.unscoped_hello:
+                raise ProtocolError(
+                    ErrorCode.INVALID,
+                    f"this server takes no hello on {bounded(event.key, 80)}: query "
+                    f"{keys.PREFIX}/world/{{world_id}}/server/{self.server_id}/hello with the WorldHello",
+                    field="type",
+                )
             if not isinstance(hello, WorldHello):
                 raise ProtocolError(
                     ErrorCode.MALFORMED,
@@ -432,16 +575,17 @@ class Server:
             self._reply(event.query, event.key, encode(self.info()))
 
     def _hello(self, hello: WorldHello, event: _Event) -> None:
+        if hello.world_id not in self.worlds and len(self.worlds) >= self.settings.max_worlds:
+            raise ProtocolError(
+                ErrorCode.RATE_LIMITED,
+                f"this server holds its most worlds ({self.settings.max_worlds}); try another server or later",
+            )
         self.worlds.register(hello)
         if self.wire_log is not None and event.payload is not None:
             self.wire_log.record(hello.world_id, hello, event.payload)
-        log.info("world %s (%s, %s) said hello", hello.world_id, bounded(hello.world_name, 64), hello.mode)
+        if (more := self._log_throttle(("hello",))) is not None:
+            log.info("world %s (%s, %s) said hello%s", hello.world_id, bounded(hello.world_name, 64), hello.mode, more)
         self._reply(event.query, event.key, encode(self.info()))
-
-    def _on_presence(self, event: _Event) -> None:
-        world_id = keys.world_id_of(event.key)
-        if self.worlds.set_alive(world_id, event.kind == "alive"):
-            log.info("world %s is gone; its state is freed", world_id)
 
     def _decode(self, payload: bytes | None) -> Message:
         if not payload:
@@ -513,11 +657,12 @@ class Server:
             self._reply(event.query, event.key, encode(self.info()))
 
     def _refuse(self, event: _Event, error: ProtocolError) -> None:
-        """Answer a refused event; never raises (it runs for input that already broke the normal path)."""
+        """Answer a refused event; never raises (it runs for input that already broke the normal path). The world
+        is the key's alone: a refusal on a key without a world id (server/info) is the query's reply only, so that
+        no sender can put errors on another world's error key. The refused header is the decoder's, not re-parsed."""
         try:
-            world_id = _world_id_or_none(event.key) or _sender_world_id(event.payload)
-            episode_id, step = _episode_and_step(event.payload)
-            self._send_error(world_id, error, event.query, event.key, episode_id, step, event.kind)
+            episode_id, step = _episode_and_step(error.header)
+            self._send_error(_world_id_or_none(event.key), error, event.query, event.key, episode_id, step, event.kind)
         except Exception:
             log.exception("could not refuse an event on %s", bounded(event.key, 160))
 
@@ -542,17 +687,8 @@ class Server:
         step: int | None,
         leaf: str,
     ) -> None:
-        self.refusals[error.code.value] = self.refusals.get(error.code.value, 0) + 1
-        self._refusal_log(world_id or "?", error, leaf)
-        message = ErrorMessage(
-            world_id=bounded(world_id or "unknown", 256),
-            code=error.code,
-            message=error.message,
-            field=error.field,
-            key=bounded(key, 256),
-            episode_id=episode_id,
-            step=step,
-        )
+        self._count_refusal(world_id, error, leaf)
+        message = _error_message(world_id, error, key, episode_id, step)
         payload = encode(message)
         if self.wire_log is not None and world_id is not None:
             self.wire_log.record(world_id, message, payload)
@@ -563,8 +699,13 @@ class Server:
             state.errors += 1
         if world_id is not None:
             self._put(keys.error(world_id), payload)
-        if self.recorder is not None and world_id is not None:
+        if self.recorder is not None and world_id is not None and error.code != ErrorCode.RATE_LIMITED:
             self.recorder.log_error(world_id, error.code, error.message)
+
+    def _count_refusal(self, world_id: str | None, error: ProtocolError, leaf: str) -> None:
+        self.refusals[error.code.value] = self.refusals.get(error.code.value, 0) + 1
+        if (more := self._log_throttle(("refused", world_id or "?", error.code.value))) is not None:
+            log.warning("refused %s from world %s: %s%s", leaf, world_id or "?", error, more)
 
     def _reply(self, query: zenoh.Query, key: str, payload: bytes) -> None:
         """Reply and finalize at once: the querier's get() only ends when the query is dropped, and the
@@ -605,8 +746,40 @@ def _request(pending: _PendingStep) -> StepRequest:
     )
 
 
+def _error_message(
+    world_id: str | None, error: ProtocolError, key: str, episode_id: int | None, step: int | None
+) -> ErrorMessage:
+    return ErrorMessage(
+        world_id=bounded(world_id or "unknown", 256),
+        code=error.code,
+        message=error.message,
+        field=error.field,
+        key=bounded(key, 256),
+        episode_id=episode_id,
+        step=step,
+    )
+
+
+def _source_of(key: str) -> str:
+    """Whose quota a message counts against: the world id chunk of a world key, else the shared server keys."""
+    parts = key.split("/", 4)
+    return parts[3] if len(parts) > 4 and parts[2] == "world" else "server"
+
+
+def _valid_world_id(source: str) -> str | None:
+    try:
+        keys.validate_world_id(source)
+    except ValueError:
+        return None
+    return None if source == "server" else source
+
+
 def _world_id(key: str) -> str:
-    world_id = keys.world_id_of(key)
+    """The world id of a world key; a wildcard query (``bcssn/v1/**``) or any other key is a typed refusal."""
+    try:
+        world_id = keys.world_id_of(key)
+    except ValueError as exc:
+        raise ProtocolError(ErrorCode.INVALID, str(exc), field="key") from None
     try:
         keys.validate_world_id(world_id)
     except ValueError as exc:
@@ -621,23 +794,10 @@ def _world_id_or_none(key: str) -> str | None:
         return None
 
 
-def _sender_world_id(payload: bytes | None) -> str | None:
-    """The world id of a refused message that came on a key without one (server/info), when readable and valid,
-    so that the refusal also reaches that world's error key."""
-    body = _body(payload)
-    world_id = body.get("world_id")
-    if not isinstance(world_id, str):
-        return None
-    try:
-        keys.validate_world_id(world_id)
-    except ValueError:
-        return None
-    return world_id
-
-
-def _episode_and_step(payload: bytes | None) -> tuple[int | None, int | None]:
+def _episode_and_step(header: dict[str, Any] | None) -> tuple[int | None, int | None]:
     """What lets a world match a refusal to its request, when the refused body says it and it is in range."""
-    body = _body(payload)
+    found = (header or {}).get("body")
+    body = found if isinstance(found, dict) else {}
 
     def count(name: str) -> int | None:
         value = body.get(name)
@@ -647,6 +807,11 @@ def _episode_and_step(payload: bytes | None) -> tuple[int | None, int | None]:
     return count("episode_id"), count("step")
 
 
-def _body(payload: bytes | None) -> dict[str, Any]:
-    body = peek_header(payload).get("body")
-    return body if isinstance(body, dict) else {}
+_LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6") if os.name == "posix" else None
+
+
+def _malloc_trim() -> None:
+    """glibc's ``malloc_trim(0)``: free pages of every arena back to the system (no-op without glibc)."""
+    trim = getattr(_LIBC, "malloc_trim", None)
+    if trim is not None:
+        trim(0)

@@ -38,7 +38,8 @@ class ServerSettings(BaseModel):
     listen: list[Endpoint] | None = Field(
         None,
         description=f"Zenoh endpoints the server listens on (default "
-        f"{DEFAULT_ENDPOINT}; with connect or a zenoh_config: none of ours)",
+        f"{DEFAULT_ENDPOINT}; with connect: none; with a zenoh_config: the file's, or the default when it names "
+        "none)",
     )
     connect: list[Endpoint] = Field(
         default_factory=list,
@@ -88,14 +89,42 @@ class ServerSettings(BaseModel):
         None,
         description="also answer the 1.0 unscoped keys (default: when this server is the router, i.e. without connect)",
     )
+    unscoped_hello: bool | None = Field(
+        None,
+        description="accept the 1.0 hello (a WorldHello as the payload of a query on bcssn/v1/server/info, a key "
+        "that no ACL can confine to one world); default: on unless the zenoh_config enables access control, and "
+        "never with an ACL. Worlds say hello on their own bcssn/v1/world/{id}/.../hello keys either way",
+    )
+    max_worlds: int = Field(
+        1024, gt=0, description="worlds registered at once, in total; a hello past it is refused rate_limited"
+    )
+    world_pending: int = Field(
+        16, gt=0, description="messages of one world (or of the shared server/info keys) waiting in the inbox at once"
+    )
+    world_messages_per_s: float = Field(
+        1000.0, gt=0, description="messages per second one world may send (a burst of one second's worth)"
+    )
+    world_bytes_per_s: int = Field(
+        32 * 1024 * 1024,
+        gt=0,
+        description="bytes per second one world may send (a burst of one second's worth, at least one largest message)",
+    )
+    inbox_messages: int = Field(8192, gt=0, description="messages waiting in the server's inbox at once, all worlds")
+    inbox_bytes: int = Field(
+        256 * 1024 * 1024, gt=0, description="payload bytes waiting in the server's inbox at once, all worlds"
+    )
 
     @property
     def listen_endpoints(self) -> list[str] | None:
-        """What the session listens on: the given endpoints; else the default endpoint, unless the server joins
-        a network (connect) or a Zenoh config file names its own (None: leave the file's as they are)."""
+        """What the session listens on: the given endpoints; else nothing for a peer of a network (connect);
+        else the default endpoint, unless a Zenoh config file is given (None: the file's own endpoints, or the
+        loopback default when it names none: ``bridge.session.zenoh_config``). Never Zenoh's all-interfaces
+        default."""
         if self.listen is not None:
             return self.listen
-        return None if self.connect or self.zenoh_config is not None else [DEFAULT_ENDPOINT]
+        if self.connect:  # a peer of a router network needs no listener of its own: open none
+            return []
+        return None if self.zenoh_config is not None else [DEFAULT_ENDPOINT]
 
     @property
     def zenoh_mode(self) -> str:

@@ -16,7 +16,7 @@ from server.server import Server
 from server.settings import ServerSettings
 from tests.test_server import wait_until
 from unity_protocol import keys
-from unity_protocol.codec import encode
+from unity_protocol.codec import decode, encode
 from unity_protocol.golden import golden_messages
 from unity_protocol.messages import WorldHello
 from world.probe import probe_map, probe_observation
@@ -55,7 +55,7 @@ def test_world_a_runs_its_episode_over_tls_with_its_credentials(setup):
 def test_without_credentials_no_session_opens_and_no_hello_is_answered(setup, tmp_path):
     endpoint, files, _ = setup
     anonymous = tmp_path / "anonymous.json5"
-    config = client_config([endpoint], files["server"].parent / "pki" / "ca-cert.pem", "A", "wrong-password")
+    config = client_config([endpoint], files["ca"], "A", "wrong-password")
     anonymous.write_text(__import__("json").dumps(config))
     with pytest.raises(ServerUnavailable):
         world({"x": anonymous}, "x", "A").connect()
@@ -83,3 +83,55 @@ def test_world_a_credentials_cannot_step_or_steer_world_b(setup):
             session.close()
         assert victim.step(probe_observation("B", 0)).step == 0
     assert server.stats().steps_by_world.get("B") == 1
+
+
+def test_world_a_cannot_say_hello_for_b_and_learns_nothing_of_b(setup):
+    """A's credentials may query server/**: a hello for B there is refused, the same way whether B is live or
+    not, registers nothing, and B's own hello works."""
+    _, files, server = setup
+    hello_b = encode(WorldHello(world_id="B", instance_id="forged"))
+    info_keys = [keys.SERVER_INFO, keys.server_info(server.server_id)]
+
+    def answers(session) -> list:
+        return [
+            (type(m).__name__, getattr(m, "code", None), getattr(m, "message", None))
+            for key in info_keys
+            for m in (decode(r.ok.payload.to_bytes()) for r in session.get(key, payload=hello_b, timeout=2) if r.ok)
+        ]
+
+    session = open_session("client", config_file=files["A"])
+    try:
+        before = answers(session)
+        assert before and all(kind == "ErrorMessage" for kind, _, _ in before), before
+        assert "B" not in server.worlds
+        with world(files, "B", "B") as victim:  # B's own hello
+            victim.send_map(probe_map("B"))
+            assert victim.step(probe_observation("B", 0)).step == 0
+            assert answers(session) == before  # nothing tells A that B is live now
+            assert server.worlds.get("B").hello.instance_id != "forged"
+    finally:
+        session.close()
+
+
+def test_unscoped_hello_is_refused_under_an_acl(setup):
+    _, files, _ = setup
+    settings = ServerSettings(planner="constant-velocity", zenoh_config=files["server"], unscoped_hello=True)
+    with pytest.raises(ValueError, match="ACL"):
+        Server(settings, make_planner("constant-velocity")).start()
+
+
+def test_secure_setup_hands_worlds_no_ca_key_and_no_absolute_paths(setup):
+    _, files, _ = setup
+    world_dir, server_dir = files["A"].parent, files["server"].parent
+    assert world_dir != server_dir and sorted(p.name for p in world_dir.iterdir()) == ["world-A.json5", "world-B.json5"]
+    for directory in (world_dir, server_dir):
+        assert not any("ca-key" in p.name for p in directory.iterdir())
+    text = files["A"].read_text()
+    assert str(files["A"].parent.parent) not in text and "ca-key" not in text
+    assert str(server_dir) not in files["server"].read_text()  # relative to the file: the folder can move
+
+
+@pytest.mark.parametrize("world_id", ["a:b", "bcssn-server"])
+def test_secure_setup_rejects_world_ids_that_cannot_be_users(tmp_path, world_id):
+    with pytest.raises(ValueError, match="user name"):
+        write_secure_setup(tmp_path, ["A", world_id], "tls/127.0.0.1:7447")

@@ -69,6 +69,14 @@ def decode(data: bytes | bytearray | memoryview, max_bytes: int = DEFAULT_MAX_ME
     if len(view) > max_bytes:
         raise ProtocolError(ErrorCode.OVERSIZED, f"message of {len(view)} bytes exceeds the limit of {max_bytes}")
     header, tail = _split(view)
+    try:
+        return _decode_header(header, tail)
+    except ProtocolError as exc:  # the header travels with the refusal: whoever answers it need not parse it again
+        exc.header = header
+        raise
+
+
+def _decode_header(header: dict[str, Any], tail: memoryview) -> Message:
     if set(header) != _HEADER_KEYS:
         raise ProtocolError(
             ErrorCode.MALFORMED,

@@ -17,6 +17,7 @@ class ErrorCode(str, Enum):
     INTERNAL = "internal"  # the server failed; the world may retry
     PLANNER_FAILED = "planner_failed"  # the planner raised, or returned a wrong shape or NaN: brake (fallback)
     PLANNER_TIMEOUT = "planner_timeout"  # the planner overran the server's budget: brake (fallback)
+    RATE_LIMITED = "rate_limited"  # over a quota (yours, or the server's in total): dropped unread; slow down (1.3)
 
 
 MAX_ERROR_TEXT = 300
@@ -30,6 +31,9 @@ def bounded(text: str, limit: int = MAX_ERROR_TEXT) -> str:
 
 class ProtocolError(Exception):
     """A refused message. ``field`` is a dotted path into the message when one field is to blame."""
+
+    header: dict | None = None
+    """The refused message's JSON header when decoding got that far, so that a refusal never parses it again."""
 
     def __init__(self, code: ErrorCode, message: str, field: str | None = None) -> None:
         self.code = code

@@ -32,9 +32,17 @@ def run(args: argparse.Namespace) -> int:
     if any(given) and not all(given):
         raise SystemExit("bcssn-sim secure-setup: --ca, --cert and --key go together")
     certs = Certificates(args.ca, args.cert, args.key) if all(given) else None
-    written = write_secure_setup(args.out, args.worlds, args.listen, certs)
-    print(f"server:  bcssn-sim serve --zenoh-config {written['server']}")
+    try:
+        written = write_secure_setup(args.out, args.worlds, args.listen, certs)
+    except ValueError as exc:  # a world id that cannot be a Zenoh user name
+        raise SystemExit(f"bcssn-sim secure-setup: {exc}") from None
+    print(f"server machine ({written['server'].parent}/): bcssn-sim serve --zenoh-config {written['server']}")
     for world_id in args.worlds:
-        print(f"world {world_id}: bcssn-sim world --world-id {world_id} --zenoh-config {written[world_id]}")
+        print(
+            f"world {world_id} (this file alone): bcssn-sim world --world-id {world_id} "
+            f"--zenoh-config {written[world_id]}"
+        )
+    if certs is None:
+        print(f"the throwaway CA's key is in {args.out / 'ca'}/: hand it to no machine")
     print(f"passwords are in {written['users']} and the world files (mode 600): keep them out of version control")
     return 0

@@ -17,6 +17,13 @@ namespace Bcssn.Sim.Protocol
         /// </summary>
         public const string ServerInfo = Prefix + "/server/info";
 
+        /// <summary>
+        /// World -> server: the handshake, a query with the WorldHello; the reply is a ServerInfo or an ErrorMessage.
+        /// The world's own key, which a Zenoh ACL confines to that world's credentials (a server under an ACL takes
+        /// no hello on <see cref="ServerInfo"/>).
+        /// </summary>
+        public static string Hello(string worldId) { return WorldKey(worldId, "hello"); }
+
         /// <summary>Liveliness token a world holds while it is connected.</summary>
         public static string Alive(string worldId) { return WorldKey(worldId, "alive"); }
 

@@ -14,7 +14,7 @@ namespace Bcssn.Sim.Protocol
     public static class WireVersion
     {
         /// <summary>The version this package speaks.</summary>
-        public const string Current = "1.2.0";
+        public const string Current = "1.3.0";
 
         /// <summary>The major version, as it appears in the key prefix "bcssn/v1".</summary>
         public static int CurrentMajor { get { return Parse(Current)[0]; } }

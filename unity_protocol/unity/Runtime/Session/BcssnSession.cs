@@ -8,7 +8,7 @@ namespace Bcssn.Sim.Session
 {
     /// <summary>
     /// One world's connection to a bcssn-sim server, as a state machine driven by the caller's thread
-    /// (Unity: FixedUpdate). Disconnected -> Handshaking (query server/info with the WorldHello; another major
+    /// (Unity: FixedUpdate). Disconnected -> Handshaking (query the world's own hello key with the WorldHello; another major
     /// version -> VersionRefused) -> Connected (the episode's map sent as a query, acknowledged) -> Stepping
     /// (lockstep: query step with each observation and wait up to the step timeout; streaming: put the observation
     /// and take the latest action). A step without an action gets the brake-to-stop fallback; after
@@ -187,7 +187,7 @@ namespace Bcssn.Sim.Session
         private bool Handshake()
         {
             SetState(SessionState.Handshaking);
-            Message reply = Query(Keys.ServerInfo, Codec.Encode(settings.Hello), settings.HandshakeTimeoutS);
+            Message reply = Query(Keys.Hello(WorldId), Codec.Encode(settings.Hello), settings.HandshakeTimeoutS);
             var info = reply as ServerInfo;
             if (info == null)
             {

@@ -41,7 +41,7 @@ namespace Bcssn.Sim.Protocol
     /// <summary>
     /// Why a message was refused. Sent back on the world's error key. Wire strings "malformed", "oversized",
     /// "version_mismatch", "invalid", "non_finite", "unknown_world", "no_map", "world_exists", "internal",
-    /// "planner_failed", "planner_timeout" (<c>$defs/ErrorCode</c>).
+    /// "planner_failed", "planner_timeout", "rate_limited" (<c>$defs/ErrorCode</c>).
     /// </summary>
     public enum ErrorCode
     {
@@ -67,6 +67,8 @@ namespace Bcssn.Sim.Protocol
         PlannerFailed,
         /// <summary>Wire string "planner_timeout".</summary>
         PlannerTimeout,
+        /// <summary>Wire string "rate_limited".</summary>
+        RateLimited,
     }
 
     /// <summary>Wire strings "passed", "replaced" of <c>SafetyVerdict.action</c>.</summary>

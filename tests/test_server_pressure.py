@@ -1,0 +1,201 @@
+"""Back-pressure (issue 32): one client with valid access floods the server on its own keys, and every other world
+is still served; what is over quota is refused rate_limited, unread; wildcard keys get a typed refusal; the
+server's listeners stay on loopback; a stop does not wait for the backlog. Real Zenoh on loopback, no timings
+asserted except that a stop ends long before its backlog would."""
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import pytest
+import zenoh
+
+from bridge.client import WorldClient
+from bridge.endpoints import DEFAULT_ENDPOINT, free_endpoint
+from bridge.session import open_session, zenoh_config
+from model.planners.registry import make_planner
+from server.server import Server
+from server.settings import ServerSettings
+from tests.test_server import wait_until
+from tests.test_server_reliability import replies
+from unity_protocol import codec, keys
+from unity_protocol.codec import encode
+from unity_protocol.errors import ErrorCode
+from unity_protocol.messages import Action, ErrorMessage, ServerInfo, WorldHello
+from world.probe import probe_map, probe_observation
+
+
+def start(endpoint: str, **settings) -> Server:
+    return Server(
+        ServerSettings(listen=[endpoint], planner="constant-velocity", recording=False, **settings),
+        make_planner("constant-velocity"),
+    ).start()
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return free_endpoint()
+
+
+@contextmanager
+def serving(endpoint: str, **settings) -> Iterator[tuple[Server, zenoh.Session]]:
+    """A server, and a raw client session of the misbehaving world, both closed at the end."""
+    server = start(endpoint, **settings)
+    try:
+        with open_session("client", connect=[endpoint]) as session:
+            yield server, session
+    finally:
+        server.stop()
+
+
+def victim(endpoint: str) -> WorldClient:
+    world = WorldClient(WorldHello(world_id="victim"), connect=[endpoint], reconnect_deadline_s=20.0)
+    world.connect()
+    world.send_map(probe_map("victim"))
+    return world
+
+
+def hello(session, world_id: str) -> object:
+    return replies(session, keys.hello(world_id), encode(WorldHello(world_id=world_id)))[0]
+
+
+def test_a_flood_of_observations_is_refused_rate_limited_and_the_victim_loses_no_step(endpoint):
+    with serving(endpoint, world_messages_per_s=200.0) as (server, session):
+        good = victim(endpoint)
+        assert isinstance(hello(session, "flood"), ServerInfo)
+        replies(session, keys.map_("flood"), encode(probe_map("flood")))
+        errors: list[ErrorMessage] = []
+        subscriber = session.declare_subscriber(
+            keys.error("flood"), lambda sample: errors.append(codec.decode(sample.payload.to_bytes()))
+        )
+        payload = encode(probe_observation("flood", 0))
+        done = threading.Event()
+
+        def flood() -> None:
+            while not done.is_set():
+                for _ in range(500):
+                    session.put(keys.observation("flood"), payload)
+                time.sleep(0.001)
+
+        thread = threading.Thread(target=flood, daemon=True)
+        thread.start()
+        try:
+            assert [good.step(probe_observation("victim", i)).step for i in range(30)] == list(range(30))
+        finally:
+            done.set()
+            thread.join()
+        assert good.unanswered == 0
+        assert server.inbox_stats().get("source_rate", 0) > 0
+        assert wait_until(lambda: any(e.code == ErrorCode.RATE_LIMITED for e in errors))
+        subscriber.undeclare()
+        good.close()
+
+
+def test_queries_past_a_worlds_pending_quota_are_answered_rate_limited_none_unanswered(endpoint):
+    with serving(endpoint, world_pending=2, batch_window_ms=100.0) as (server, session):
+        assert isinstance(hello(session, "burst"), ServerInfo)
+        replies(session, keys.map_("burst"), encode(probe_map("burst")))
+        payload = encode(probe_observation("burst", 0))
+        handlers = [session.get(keys.step("burst"), payload=payload, timeout=10) for _ in range(40)]
+        answers = [[codec.decode(r.ok.payload.to_bytes()) for r in h if r.ok is not None] for h in handlers]
+        assert all(len(a) == 1 for a in answers), answers
+        kinds = [type(a[0]) for a in answers]
+        assert Action in kinds
+        limited = [a[0] for a in answers if isinstance(a[0], ErrorMessage)]
+        assert limited and all(e.code == ErrorCode.RATE_LIMITED for e in limited)
+
+
+def test_a_message_over_the_limit_is_dropped_by_zenoh_before_the_server_copies_it(endpoint):
+    with serving(endpoint, max_message_bytes=64_000) as (server, session):
+        good = victim(endpoint)
+        session.put(keys.observation("big"), b"x" * 4_000_000)  # Zenoh's max_message_size: never reassembled
+        refused = replies(session, keys.step("big"), b"y" * 100_000)  # inside Zenoh's margin: refused unread
+        assert [r.code for r in refused if isinstance(r, ErrorMessage)] == [ErrorCode.OVERSIZED]
+        assert good.step(probe_observation("victim", 0)).step == 0
+        assert server.inbox_stats().get("oversized") == 1
+        good.close()
+
+
+def test_the_number_of_worlds_is_capped(endpoint):
+    with serving(endpoint, max_worlds=3) as (server, session):
+        assert all(isinstance(hello(session, f"w{i}"), ServerInfo) for i in range(3))
+        refused = hello(session, "w3")
+        assert isinstance(refused, ErrorMessage) and refused.code == ErrorCode.RATE_LIMITED
+        assert isinstance(hello(session, "w0"), ServerInfo)  # a registered world may still re-announce
+        assert len(server.worlds) == 3
+
+
+@pytest.mark.parametrize("key", ["bcssn/v1/**", "bcssn/v1/world/*/step", "bcssn/v1/world/**", "**"])
+def test_wildcard_queries_get_a_typed_refusal_and_no_traceback(endpoint, key, caplog):
+    with serving(endpoint) as (server, session):
+        with caplog.at_level(logging.WARNING, logger="server"):
+            answers = replies(session, key, encode(probe_observation("x", 0)))
+        assert answers and all(isinstance(a, (ErrorMessage, ServerInfo)) for a in answers), answers
+        assert {a.code for a in answers if isinstance(a, ErrorMessage)} <= {ErrorCode.INVALID, ErrorCode.MALFORMED}
+        assert [r for r in caplog.records if r.exc_info] == []
+        assert ErrorCode.INTERNAL.value not in server.refusals
+
+
+def test_a_refused_message_is_parsed_once(endpoint, monkeypatch):
+    with serving(endpoint) as (server, session):
+        assert isinstance(hello(session, "twice"), ServerInfo)
+        calls = []
+        split = codec._split
+        monkeypatch.setattr(
+            codec, "_split", lambda view: (calls.append(threading.current_thread().name), split(view))[1]
+        )
+        body = probe_observation("twice", 3).model_dump(mode="json", exclude={"kind"})
+        body["ego"] = "not an ego"
+        refused = replies(session, keys.step("twice"), codec.MAGIC + _framed(body))[0]
+        assert isinstance(refused, ErrorMessage) and refused.code == ErrorCode.INVALID
+        assert (refused.episode_id, refused.step) == (0, 3)
+        assert calls.count("bcssn-server-loop") == 1  # the server's own parse (the test decodes the reply too)
+
+
+def _framed(body: dict) -> bytes:
+    header = json.dumps({"type": "observation", "body": body, "arrays": []}).encode()
+    return len(header).to_bytes(4, "little") + header
+
+
+def test_hellos_for_many_world_ids_are_logged_as_a_summary(endpoint, caplog):
+    with serving(endpoint) as (server, session):
+        with caplog.at_level(logging.INFO, logger="server.server"):
+            for i in range(60):
+                hello(session, f"many-{i}")
+        said = [r for r in caplog.records if "said hello" in r.getMessage()]
+        assert len(said) < 10, len(said)
+        assert len(server.worlds) == 60
+
+
+@pytest.mark.slow
+def test_a_stop_does_not_wait_for_the_backlog(endpoint):
+    server = start(endpoint, world_pending=64, inbox_messages=100_000, world_bytes_per_s=1 << 30)
+    big_map = encode(probe_map("backlog").model_copy(update={"lanes": probe_map("backlog").lanes * 200}))
+    senders = [open_session("client", connect=[endpoint]) for _ in range(4)]
+    try:
+        for i, sender in enumerate(senders):
+            for world in range(25):
+                for _ in range(60):
+                    sender.put(keys.map_(f"b{i}-{world}"), big_map)
+        assert wait_until(lambda: len(server._events) > 1000, timeout_s=30)
+        began = time.monotonic()
+        server.stop()
+        assert time.monotonic() - began < 10.0  # the backlog holds far more than that of work
+    finally:
+        for sender in senders:
+            sender.close()
+        server.stop()
+
+
+def test_listeners_stay_on_loopback_unless_named(tmp_path):
+    assert ServerSettings(connect=["tcp/127.0.0.1:7447"]).listen_endpoints == []
+    no_listen = tmp_path / "zenoh.json5"
+    no_listen.write_text(json.dumps({"mode": "router"}))
+    assert json.loads(zenoh_config("router", config_file=no_listen).get_json("listen/endpoints")) == [DEFAULT_ENDPOINT]
+    assert json.loads(zenoh_config("peer", config_file=no_listen).get_json("listen/endpoints")) == []
+    named = tmp_path / "named.json5"
+    named.write_text(json.dumps({"listen": {"endpoints": ["tcp/127.0.0.1:7999"]}}))
+    assert json.loads(zenoh_config("router", config_file=named).get_json("listen/endpoints")) == ["tcp/127.0.0.1:7999"]
