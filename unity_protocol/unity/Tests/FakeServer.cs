@@ -39,7 +39,7 @@ namespace Bcssn.Sim.Tests
         /// <summary>Declares the queryables.</summary>
         public void Start()
         {
-            transport.Queryables[Keys.ServerInfo] = OnHello;
+            transport.Queryables[Keys.Hello(worldId)] = OnHello;
             transport.Queryables[Keys.Map(worldId)] = OnMap;
             transport.Queryables[Keys.Step(worldId)] = OnStep;
             transport.Queryables[Keys.Episode(worldId)] = payload => Codec.Encode(Info());

@@ -80,17 +80,17 @@ namespace Bcssn.Sim.Tests
             Assert.AreEqual(3, session.ConsecutiveTimeouts);
 
             server.Stop();
-            int hellos = transport.QueriesTo(Keys.ServerInfo);
+            int hellos = transport.QueriesTo(Keys.Hello(World));
             Assert.AreEqual(FallbackReason.NotConnected, session.Step(ObservationAt(3)).Reason);
-            Assert.AreEqual(hellos + 1, transport.QueriesTo(Keys.ServerInfo), "first reconnect attempt at once");
+            Assert.AreEqual(hellos + 1, transport.QueriesTo(Keys.Hello(World)), "first reconnect attempt at once");
             session.Step(ObservationAt(4));
-            Assert.AreEqual(hellos + 1, transport.QueriesTo(Keys.ServerInfo), "no attempt before the backoff elapsed");
+            Assert.AreEqual(hellos + 1, transport.QueriesTo(Keys.Hello(World)), "no attempt before the backoff elapsed");
             clock.Advance(0.5);
             session.Step(ObservationAt(5));
-            Assert.AreEqual(hellos + 2, transport.QueriesTo(Keys.ServerInfo), "second attempt after the initial 0.5 s");
+            Assert.AreEqual(hellos + 2, transport.QueriesTo(Keys.Hello(World)), "second attempt after the initial 0.5 s");
             clock.Advance(0.5);
             session.Step(ObservationAt(6));
-            Assert.AreEqual(hellos + 2, transport.QueriesTo(Keys.ServerInfo), "the backoff doubled to 1 s");
+            Assert.AreEqual(hellos + 2, transport.QueriesTo(Keys.Hello(World)), "the backoff doubled to 1 s");
 
             server.Stalled = false;
             server.Restart();
@@ -113,9 +113,9 @@ namespace Bcssn.Sim.Tests
             Assert.AreEqual(SessionState.Reconnecting, session.State);
             Assert.AreEqual(ErrorCode.Invalid, errors[0].Code);
 
-            int hellos = transport.QueriesTo(Keys.ServerInfo);
+            int hellos = transport.QueriesTo(Keys.Hello(World));
             Assert.AreEqual(FallbackReason.NotConnected, session.Step(ObservationAt(0)).Reason);
-            Assert.AreEqual(hellos, transport.QueriesTo(Keys.ServerInfo), "waits for the backoff");
+            Assert.AreEqual(hellos, transport.QueriesTo(Keys.Hello(World)), "waits for the backoff");
             server.RefuseMaps = false;
             clock.Advance(0.5);
             Assert.IsFalse(session.Step(ObservationAt(1)).IsFallback);
@@ -153,10 +153,10 @@ namespace Bcssn.Sim.Tests
             Assert.AreEqual("2.0.0", refusal.TheirVersion);
 
             clock.Advance(60);
-            int hellos = transport.QueriesTo(Keys.ServerInfo);
+            int hellos = transport.QueriesTo(Keys.Hello(World));
             StepResult result = session.Step(ObservationAt(0, 5.0));
             Assert.AreEqual(FallbackReason.NotConnected, result.Reason);
-            Assert.AreEqual(hellos, transport.QueriesTo(Keys.ServerInfo), "no retry after a version refusal");
+            Assert.AreEqual(hellos, transport.QueriesTo(Keys.Hello(World)), "no retry after a version refusal");
         }
 
         [Test]
