@@ -524,6 +524,7 @@ class Server:
                     message.scenario or "unknown",
                     message.seed if message.seed is not None else -1,
                     self.planner.name,
+                    road_map=state.road_maps.get(message.episode_id),  # the worker computes its infractions
                 )
             self._ack(event)
         elif isinstance(message, EpisodeEnd):

@@ -31,6 +31,12 @@ def test_a_demo_session_is_recorded_and_reads_back_with_the_worlds_metrics(tmp_p
     rates = metrics.collisions_per_1000_miles
     assert recorded == {kind: getattr(rates, kind).count for kind in ("front", "side", "rear")}
     assert recorded["front"] >= 1, "constant velocity into a braking lead car must be recorded as a front collision"
+    # the server gave the recorder each episode's map: its worker computed the infractions from what the world sent,
+    # and the at-fault collisions among them are the ones eval's own terms count
+    for episode, outcome in zip(summary.episodes, metrics.episodes, strict=True):
+        assert episode.infractions is not None and outcome.driving is not None
+        assert episode.infractions["at_fault_collision"] == outcome.driving.at_fault_collisions
+    assert summary.infractions["at_fault_collision"] >= 1
     rerun = Path(sys.executable).with_name("rerun")
     verify = subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert verify.returncode == 0, verify.stderr

@@ -2,7 +2,7 @@
 
 bcssn-sim replay runs/20260101-120000-demo.rrd             # native viewer
 bcssn-sim replay runs/...rrd --web                         # web viewer on 127.0.0.1: open the URL it prints
-bcssn-sim replay runs/...rrd --summary [--json out.json]   # episodes, steps, collisions, safety; no GUI
+bcssn-sim replay runs/...rrd --summary [--json out.json]   # episodes, steps, collisions, infractions, safety
 bcssn-sim replay --compare A.rrd B.rrd [--web]             # two runs of an episode side by side, step by step
 """
 
@@ -33,7 +33,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--web", action="store_true", help="serve the web viewer on 127.0.0.1 and print the URL that opens the file"
     )
     parser.add_argument("--web-port", type=int, default=9090, help="port of the web viewer (default 9090)")
-    parser.add_argument("--summary", action="store_true", help="print what the file holds; no viewer")
+    parser.add_argument(
+        "--summary",
+        action="store_true",
+        help="print what the file holds (episodes, steps, collisions, infractions by kind, safety); no viewer",
+    )
     parser.add_argument("--json", metavar="PATH", type=Path, help="write the summary as JSON (implies --summary)")
     parser.set_defaults(run=run)
 

@@ -12,6 +12,7 @@ wildcard inside a path):
     scene/{w}/{e}/replan                  LineStrips3D, `replan`'s: another planner's plan for the same observation
     scene/{w}/{e}/path/{k}                LineStrips3D, the driven path in segments of PATH_SEGMENT_POINTS
     scene/{w}/{e}/collisions              Points3D at the ego, every collision of the episode so far (label = type)
+    scene/{w}/{e}/infractions             Points3D where each infraction peaked, logged at its first step (label = what)
     scene/{w}/{e}/camera/{id}             Transform3D camera -> world (X_world = R X_camera + T)
     scene/{w}/{e}/camera/{id}/image       Pinhole (OpenCV axes; when the intrinsics change), JPEG image
     scene/{w}/{e}/camera/{id}/image/detections   Points2D, the camera's detections (pixels)
@@ -23,10 +24,13 @@ wildcard inside a path):
     signals/latency_ms/{w}/{e}            Scalars, planner latency
     signals/safety_ttc_s/{w}/{e}          Scalars, the safety layer's predicted time to collision (when it has one)
     signals/replan_ade_m/{w}/{e}          Scalars, `replan`'s: mean displacement of the new plan from the logged one
-    events/{w}                            TextLog: episode start / end, collisions, safety replacements, errors
+    events/{w}                            TextLog: episode start / end, collisions, infractions, safety replacements,
+                                          errors
     episodes/{w}/{e}                      AnyValues EpisodeRow
     episodes/{w}/{e}/collisions           AnyValues CollisionRow
     episodes/{w}/{e}/safety               AnyValues SafetyRow: the safety layer's verdict, every step it ran
+    episodes/{w}/{e}/infractions          AnyValues InfractionRow: one per infraction, at its first step
+    episodes/{w}/{e}/driving              AnyValues DrivingRow: the episode's driving terms, computed by the recorder
     episodes/{w}/{e}/end                  AnyValues EndRow (the world's EpisodeEnd as JSON)
     errors/{w}                            AnyValues ErrorRow
 
@@ -66,6 +70,8 @@ class EpisodeLeaf(str, Enum):
 
     COLLISIONS = "collisions"
     SAFETY = "safety"
+    INFRACTIONS = "infractions"
+    DRIVING = "driving"
     END = "end"
 
 
@@ -175,6 +181,31 @@ class SafetyRow(Row):
     safety_action: str
     safety_reason: str
     safety_ttc_s: float | None = None
+
+
+@dataclass(frozen=True)
+class InfractionRow(Row):
+    """``episodes/{w}/{e}/infractions``: one infraction (``model.evaluation.infractions.Infraction``), logged at
+    its first step; steps are the observations' own."""
+
+    infraction_kind: str
+    infraction_first_step: int
+    infraction_last_step: int
+    infraction_peak_step: int
+    infraction_x_m: float
+    infraction_y_m: float
+    infraction_amount: float
+    infraction_unit: str
+    infraction_seconds: float
+    infraction_detail: str
+
+
+@dataclass(frozen=True)
+class DrivingRow(Row):
+    """``episodes/{w}/{e}/driving``: the episode's ``DrivingTerms`` (JSON) from the observations the server
+    planned on and the episode's map; its presence says that the episode's infractions were computed."""
+
+    driving_terms: str
 
 
 @dataclass(frozen=True)

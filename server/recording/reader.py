@@ -1,7 +1,7 @@
 """Reading a recording back: ``summarize_recording(path) -> RecordingSummary``, from the file alone.
 
-It reads the rows that ``server.recording.paths`` defines (episodes, collisions, safety verdicts, ends,
-errors) and counts steps from the speed series; files with or without their footer (a crashed run).
+It reads the rows that ``server.recording.paths`` defines (episodes, collisions, infractions, safety verdicts,
+ends, errors) and counts steps from the speed series; files with or without their footer (a crashed run).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Any
 
 from pydantic import BaseModel, Field
 
+from model.evaluation.infractions import INFRACTION_KINDS
 from server.recording import paths
 from server.recording.paths import EpisodeLeaf
 from unity_protocol.messages import CollisionType, EpisodeEnd
@@ -37,6 +38,12 @@ class EpisodeSummary(BaseModel):
     planner: str | None = None
     steps: int = Field(0, description="steps recorded (distinct steps of signals/speed_mps/{w}/{e})")
     collisions: dict[str, int] = Field(default_factory=dict, description="recorded collision events by type")
+    infractions: dict[str, int] | None = Field(
+        None,
+        description="recorded infractions by kind (model.evaluation.infractions); None where the recorder computed "
+        "none (it had no map of the episode, the episode did not end, or the file is older than infractions)",
+    )
+    infraction_seconds: dict[str, float] | None = Field(None, description="the infractions' seconds by kind")
     safety: SafetySummary | None = Field(None, description="the safety layer's verdicts, where it ran")
     completed: bool = Field(False, description="an EpisodeEnd was recorded")
     reported_steps: int | None = None
@@ -54,6 +61,9 @@ class RecordingSummary(BaseModel):
     episodes: list[EpisodeSummary]
     total_steps: int
     collisions: dict[str, int]
+    infractions: dict[str, int] = Field(
+        default_factory=dict, description="recorded infractions by kind, the episodes that have them"
+    )
     interventions: int = Field(0, description="plans the safety layer replaced, all episodes")
     planners: list[str]
     errors: int
@@ -84,11 +94,20 @@ class _Episode:
         self.collisions: Counter[str] = Counter()
         self.steps: set[int] = set()
         self.verdicts: list[dict[str, Any]] = []
+        self.infractions: list[dict[str, Any]] = []
+        self.driving = False
 
     def finish(self) -> EpisodeSummary:
         summary = self.summary
         summary.steps = len(self.steps)
         summary.collisions = {t.value: self.collisions.get(t.value, 0) for t in CollisionType}
+        if self.driving or self.infractions:
+            kinds = [str(_first(row["infraction_kind"])) for row in self.infractions]
+            summary.infractions = {kind: kinds.count(kind) for kind in (*INFRACTION_KINDS, *sorted(set(kinds)))}
+            seconds: defaultdict[str, float] = defaultdict(float)
+            for kind, row in zip(kinds, self.infractions, strict=True):
+                seconds[kind] += float(_first(row["infraction_seconds"]) or 0.0)
+            summary.infraction_seconds = {kind: seconds[kind] for kind in summary.infractions}
         if self.verdicts:
             replaced = [v for v in self.verdicts if _first(v["safety_action"]) == "replaced"]
             ttcs = [ttc for v in self.verdicts if (ttc := _first(v["safety_ttc_s"])) is not None]
@@ -149,10 +168,18 @@ def summarize_recording(path: Path | str) -> RecordingSummary:
         episodes=ordered,
         total_steps=sum(s.steps for s in ordered),
         collisions={t.value: sum(s.collisions[t.value] for s in ordered) for t in CollisionType},
+        infractions=_total_infractions(ordered),
         interventions=sum(s.safety.replaced for s in ordered if s.safety is not None),
         planners=sorted({s.planner for s in ordered if s.planner}),
         errors=errors,
     )
+
+
+def _total_infractions(episodes: list[EpisodeSummary]) -> dict[str, int]:
+    total: Counter[str] = Counter()
+    for e in episodes:
+        total.update(e.infractions or {})
+    return {kind: total[kind] for kind in (*INFRACTION_KINDS, *sorted(set(total) - set(INFRACTION_KINDS)))}
 
 
 def _read_episode_chunk(episode: _Episode, leaf: EpisodeLeaf | None, batch: Any) -> None:
@@ -161,6 +188,10 @@ def _read_episode_chunk(episode: _Episode, leaf: EpisodeLeaf | None, batch: Any)
             episode.collisions.update(str(name) for name in row["collision_type"] or [])
     elif leaf is EpisodeLeaf.SAFETY:
         episode.verdicts += _rows(batch, paths.SafetyRow)
+    elif leaf is EpisodeLeaf.INFRACTIONS:
+        episode.infractions += _rows(batch, paths.InfractionRow)
+    elif leaf is EpisodeLeaf.DRIVING:
+        episode.driving = True
     elif leaf is EpisodeLeaf.END:
         for row in _rows(batch, paths.EndRow):
             _read_episode_end(episode.summary, str(_first(row["episode_end"])))
@@ -190,14 +221,15 @@ def _read_episode_end(summary: EpisodeSummary, end_json: str) -> None:
 
 def format_summary(summary: RecordingSummary) -> str:
     """A fixed-width table: one line per episode, then the totals (``replaced``: safety interventions, ``-``
-    where no safety layer ran)."""
+    where no safety layer ran; ``infractions``: the kinds that occurred with their counts, ``none``, or ``-``
+    where the recorder computed none)."""
     lines = [
         f"{summary.path}: application {summary.application_id}, recording {summary.recording_id}",
         "footer: present"
         if summary.has_footer
         else "footer: missing (the run did not close; `rerun rrd migrate FILE` adds one)",
         f"{'world':<16} {'episode':>7} {'scenario':<20} {'seed':>6} {'planner':<18} {'steps':>6} "
-        f"{'front':>5} {'side':>5} {'rear':>5} {'replaced':>8}  end",
+        f"{'front':>5} {'side':>5} {'rear':>5} {'replaced':>8}  end  infractions",
     ]
     for e in summary.episodes:
         ended = "yes" if e.completed else "no"
@@ -207,7 +239,7 @@ def format_summary(summary: RecordingSummary) -> str:
         lines.append(
             f"{e.world_id:<16} {e.episode_id:>7} {e.scenario or '?':<20} {'?' if e.seed is None else e.seed:>6} "
             f"{e.planner or '?':<18} {e.steps:>6} {e.collisions['front']:>5} {e.collisions['side']:>5} "
-            f"{e.collisions['rear']:>5} {replaced:>8}  {ended}"
+            f"{e.collisions['rear']:>5} {replaced:>8}  {ended}  {_counts(e.infractions)}"
         )
     c = summary.collisions
     safety = [e.safety for e in summary.episodes if e.safety is not None]
@@ -216,6 +248,11 @@ def format_summary(summary: RecordingSummary) -> str:
         f"{', '.join(summary.planners) or '?'}; collisions front {c['front']}, side {c['side']}, "
         f"rear {c['rear']}; errors {summary.errors}"
     )
+    measured = sum(e.infractions is not None for e in summary.episodes)
+    if measured:
+        lines.append(
+            f"infractions: {_counts(summary.infractions)} ({measured} of {len(summary.episodes)} episodes measured)"
+        )
     if safety:
         reasons: Counter[str] = Counter()
         for s in safety:
@@ -225,3 +262,10 @@ def format_summary(summary: RecordingSummary) -> str:
             f"safety layer: {summary.interventions} of {sum(s.steps_checked for s in safety)} plans replaced ({why})"
         )
     return "\n".join(lines)
+
+
+def _counts(counts: dict[str, int] | None) -> str:
+    """``off_road 1, speeding 2`` (the kinds that occurred), ``none``, or ``-`` where not measured."""
+    if counts is None:
+        return "-"
+    return ", ".join(f"{kind} {n}" for kind, n in counts.items() if n) or "none"

@@ -16,6 +16,7 @@ PLAN_CLASS_ID = 11
 PATH_CLASS_ID = 12
 COLLISION_CLASS_ID = 13
 REPLAN_CLASS_ID = 14
+INFRACTION_CLASS_ID = 15
 # Nominal box heights (the wire carries none): metres.
 AGENT_HEIGHT_M: dict[AgentLabel, float] = {
     AgentLabel.CAR: 1.6,
@@ -36,6 +37,7 @@ def annotation_context() -> rr.AnnotationContext:
         rr.AnnotationInfo(id=PATH_CLASS_ID, label="driven path", color=(255, 255, 255)),
         rr.AnnotationInfo(id=COLLISION_CLASS_ID, label="collision", color=(255, 30, 30)),
         rr.AnnotationInfo(id=REPLAN_CLASS_ID, label="re-planned", color=(255, 170, 0)),
+        rr.AnnotationInfo(id=INFRACTION_CLASS_ID, label="infraction", color=(255, 220, 0)),
     ]
     return rr.AnnotationContext(classes)
 

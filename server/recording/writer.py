@@ -14,6 +14,16 @@ raster the planner did not need), converts and logs, in call order. The queue ho
 ``MAX_PENDING_JOBS``; beyond that a call waits for the worker (back-pressure: nothing is dropped).
 A job that fails is logged and counted in ``failed_jobs``; the recorder goes on with the next one.
 
+Infractions: given the episode's map (``log_episode_start(..., road_map=...)``, as the server does for every
+world), the worker collects the episode's observations into a trace (``model.evaluation.driving.TraceRecorder``)
+and at the episode's end computes its driving terms and its infractions (``model.evaluation.infractions``: the
+one metrics module, whatever world sent the observations). Each infraction is a WARN event on ``events/{w}``
+and a marker where it peaked (``scene/{w}/{e}/infractions``), both at its first step on ``step`` and
+``sim_time``, and a row (``episodes/{w}/{e}/infractions``) that the reader counts; the terms are one row
+(``episodes/{w}/{e}/driving``). The trace holds the observations the server planned on: unlike the mock
+world's own loop, no observation of where the last action left the ego, so its terms may differ from
+``eval``'s by that last step.
+
 Sinks: the file always; ``viewer="spawn"`` also a native viewer, ``viewer="web"`` also a web viewer
 child (``viewer.WebViewer``), whose URL goes to stderr (stdout is the server's ready line, which
 ``demo`` reads) and to ``viewer_url``. The native viewer stays open after ``close``; the web child stops.
@@ -41,7 +51,10 @@ import numpy as np
 import rerun as rr
 
 from calibration.camera import camera_matrix
+from model.evaluation.driving import TraceRecorder, driving_terms
+from model.evaluation.infractions import Infraction, infractions
 from model.raster_rgb import raster_composite
+from model.scene import RoadMap
 from server.recording import paths, style
 from server.recording.paths import EpisodeLeaf, Signal
 from server.recording.viewer import VIEWERS, Viewer, WebViewer, ensure_native_viewer, grpc_url
@@ -99,6 +112,9 @@ class _EpisodeState:
     collision_labels: list[str] = field(default_factory=list)
     last_step: int = 0
     last_sim_time_s: float = 0.0
+    road_map: RoadMap | None = None
+    trace: TraceRecorder | None = None  # with a map: the episode's observations, for its infractions
+    trace_times: list[tuple[int, float]] = field(default_factory=list)  # (step, sim time) of each trace row
 
 
 class SessionRecorder:
@@ -165,9 +181,18 @@ class SessionRecorder:
 
     # ----- the calls: each queues one job -------------------------------------------------------
 
-    def log_episode_start(self, world_id: str, episode_id: int, scenario: str, seed: int, planner: str) -> None:
-        """An episode begins: its scenario, seed and the planner driving it (step 0, sim time 0)."""
-        self._submit(partial(self._write_episode_start, world_id, episode_id, scenario, seed, planner))
+    def log_episode_start(
+        self,
+        world_id: str,
+        episode_id: int,
+        scenario: str,
+        seed: int,
+        planner: str,
+        road_map: RoadMap | None = None,
+    ) -> None:
+        """An episode begins: its scenario, seed and the planner driving it (step 0, sim time 0). With its
+        ``road_map``, the episode's infractions are computed at its end (on the worker) and recorded."""
+        self._submit(partial(self._write_episode_start, world_id, episode_id, scenario, seed, planner, road_map))
 
     def log_episode_end(self, world_id: str, end: EpisodeEnd, planner: str) -> None:
         """An episode ended with the world's own metrics; its scene is cleared and the file flushed."""
@@ -271,9 +296,13 @@ class SessionRecorder:
     def _event(self, world_id: str, text: str, level: rr.TextLogLevel) -> None:
         self._rec.log(paths.events(world_id), rr.TextLog(text, level=level))
 
-    def _write_episode_start(self, world_id: str, episode_id: int, scenario: str, seed: int, planner: str) -> None:
+    def _write_episode_start(
+        self, world_id: str, episode_id: int, scenario: str, seed: int, planner: str, road_map: RoadMap | None
+    ) -> None:
         self._set_time(0, 0.0)
-        self._episode(paths.EpisodeRow(world_id, episode_id, scenario, seed, planner))
+        state = self._episode(paths.EpisodeRow(world_id, episode_id, scenario, seed, planner))
+        if road_map is not None:
+            state.road_map, state.trace, state.trace_times = road_map, TraceRecorder(), []
         self._event(
             world_id,
             f"episode {episode_id} start: scenario {scenario}, seed {seed}, planner {planner}",
@@ -291,6 +320,14 @@ class SessionRecorder:
             f"episode {end.episode_id} end: {end.steps} steps, {end.miles:.4f} mi, collisions {counts} ({planner})",
             rr.TextLogLevel.INFO,
         )
+        if state.trace is not None and state.road_map is not None and state.trace_times:
+            try:
+                self._log_infractions(world_id, end.episode_id, state.trace, state.road_map, state.trace_times)
+            except Exception:  # the episode's end, clear and flush go on: the failure is counted as a job's
+                self.failed_jobs += 1
+                log.exception(
+                    "recording to %s: the infractions of episode %d could not be logged", self.path, end.episode_id
+                )
         # Cleared on log_time alone: scrubbing it plays the episodes one after the other, while on `step` and
         # `sim_time` (where the viewer opens, at the end) every episode's last scene and raster stay in view.
         self._rec.reset_time()
@@ -298,6 +335,41 @@ class SessionRecorder:
         self._rec.log(paths.raster(world_id, end.episode_id), rr.Clear(recursive=True))
         del self._episodes[(world_id, end.episode_id)]
         self._rec.flush()
+
+    def _log_infractions(
+        self,
+        world_id: str,
+        episode_id: int,
+        recorder: TraceRecorder,
+        road_map: RoadMap,
+        times: list[tuple[int, float]],
+    ) -> None:
+        """The episode's driving terms (one row, at its end) and each infraction at its first step: an event, a
+        marker where it peaked (every infraction so far, as the collisions' markers) and a row."""
+        trace = recorder.trace(road_map)
+        terms = driving_terms(trace)
+        events: list[Infraction] = infractions(trace)
+        self._rec.log(
+            paths.episode(world_id, episode_id, EpisodeLeaf.DRIVING),
+            rr.AnyValues(**paths.DrivingRow(driving_terms=terms.model_dump_json()).values()),
+        )
+        where: list[tuple[float, float, float]] = []
+        labels: list[str] = []
+        for index, event in enumerate(events):  # ordered by first step
+            first, sim_time_s = times[event.first_step]
+            self._set_time(first, sim_time_s)
+            steps = {name: times[getattr(event, name)][0] for name in ("first_step", "last_step", "peak_step")}
+            shown = event.model_copy(update=steps)  # the observations' own steps
+            row = paths.InfractionRow(**{f"infraction_{name}": value for name, value in shown.model_dump().items()})
+            self._rec.log(paths.episode(world_id, episode_id, EpisodeLeaf.INFRACTIONS), rr.AnyValues(**row.values()))
+            self._event(world_id, f"episode {episode_id} {shown.describe()}", rr.TextLogLevel.WARN)
+            where.append((event.x_m, event.y_m, style.EGO_HEIGHT_M + 0.4))
+            labels.append(f"{event.kind} {event.amount:.2f} {event.unit}")
+            if index + 1 == len(events) or events[index + 1].first_step != event.first_step:
+                self._rec.log(
+                    paths.scene(world_id, episode_id, "infractions"),
+                    rr.Points3D(where, radii=0.5, labels=labels, class_ids=style.INFRACTION_CLASS_ID),
+                )
 
     def _write_error(self, world_id: str, code: ErrorCode, message: str) -> None:
         last = [s for (w, _), s in self._episodes.items() if w == world_id]
@@ -312,6 +384,9 @@ class SessionRecorder:
     ) -> None:
         state = self._episode(paths.EpisodeRow(obs.world_id, obs.episode_id))
         state.last_step, state.last_sim_time_s = obs.step, obs.sim_time_s
+        if state.trace is not None:
+            state.trace.add(obs)
+            state.trace_times.append((obs.step, obs.sim_time_s))
         self._set_time(obs.step, obs.sim_time_s)
         self._log_boxes(obs)
         self._log_plan_and_path(obs, action, state)
