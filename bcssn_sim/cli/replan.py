@@ -107,6 +107,7 @@ def _planner_settings(args: argparse.Namespace) -> "tuple[ServerSettings, Planne
 
 def _recording(recorder: "SessionRecorder", planner_name: str) -> "StepHook":
     """The step hook that draws the logged step (as the server recorded it) and the new plan beside it."""
+    from bridge.convert import road_map_from_message
     from unity_protocol.messages import Action
 
     started: set[tuple[str, int]] = set()
@@ -122,6 +123,7 @@ def _recording(recorder: "SessionRecorder", planner_name: str) -> "StepHook":
                 episode.scenario or "unknown",
                 episode.seed if episode.seed is not None else -1,
                 f"{logged_planner} (logged) vs {planner_name}",
+                road_map=None if episode.map_message is None else road_map_from_message(episode.map_message),
             )
         if isinstance(logged.answer, Action):
             recorder.log_step(logged.observation, logged.answer, result.raster, result.forces_n)
