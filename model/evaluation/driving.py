@@ -53,16 +53,19 @@ Composite scores, both always shown with their terms:
 """
 
 from abc import ABC, abstractmethod
+from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from itertools import chain
+from operator import itemgetter
 from typing import ClassVar
 
 import numpy as np
 from pydantic import BaseModel, Field
 from scipy.signal import savgol_filter
 
-from model.polyline import Path, concatenate, make_path, project
+from model.polyline import _PATH_SEPARATION_M, Path, PathBundle, _complex, _project, concatenate, make_path, project
 from model.scene import AGENT_CLASSES, MapCache, RoadMap, wrap_angle
 from unity_protocol.messages import CollisionType, Observation
 
@@ -109,6 +112,18 @@ NO_LANES = "not measured (the map has no lanes)"
 
 
 @dataclass(frozen=True)
+class AgentRows:
+    """Every step's agents end to end (the per-step arrays of an ``EpisodeTrace`` concatenated): M rows."""
+
+    step: np.ndarray  # (M,) the step of each row
+    xy_m: np.ndarray  # (M, 2)
+    yaw_rad: np.ndarray  # (M,)
+    extent_m: np.ndarray  # (M, 2)
+    velocity_mps: np.ndarray  # (M, 2)
+    track_id: np.ndarray  # (M,)
+
+
+@dataclass(frozen=True)
 class EpisodeTrace:
     """An episode as the world reported it, T steps (T >= 1), world frame. ``agents_*`` hold one array per step
     (N_t rows each); ``collisions`` (step, track id, l5kit type) each agent once."""
@@ -128,6 +143,22 @@ class EpisodeTrace:
     collisions: tuple[tuple[int, int, CollisionType], ...]
     road_map: RoadMap
     traffic_lights: bool = False  # whether the world has any (none yet: red-light terms not measured)
+    # the agents end to end as the recorder holds them; None: concatenated from the per-step arrays on first use
+    agents_end_to_end: AgentRows | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def agent_rows(self) -> AgentRows:
+        if self.agents_end_to_end is not None:
+            return self.agents_end_to_end
+        counts = np.fromiter(map(len, self.agents_xy_m), dtype=np.intp, count=self.steps)
+        return AgentRows(
+            step=np.repeat(np.arange(self.steps), counts),
+            xy_m=np.concatenate([np.zeros((0, 2)), *self.agents_xy_m]),
+            yaw_rad=np.concatenate([np.zeros(0), *self.agents_yaw_rad]),
+            extent_m=np.concatenate([np.zeros((0, 2)), *self.agents_extent_m]),
+            velocity_mps=np.concatenate([np.zeros((0, 2)), *self.agents_velocity_mps]),
+            track_id=np.concatenate([np.zeros(0, dtype=np.int64), *self.agents_track_id]),
+        )
 
     @property
     def steps(self) -> int:
@@ -142,50 +173,69 @@ class EpisodeTrace:
         return self.steps * self.dt_s
 
 
+# read from a model's __dict__, where pydantic keeps its fields' values (faster than attribute access)
+_EGO_ROW = itemgetter("x_m", "y_m", "yaw_rad", "vx_mps", "vy_mps", "yaw_rate_radps")
+_AGENT_ROW = itemgetter("x_m", "y_m", "yaw_rad", "length_m", "width_m", "vx_mps", "vy_mps", "track_id")
+_AGENT_LABEL = itemgetter("label")
+
+
 @dataclass
 class TraceRecorder:
-    """Collects an episode's observations into an ``EpisodeTrace`` (only the fields the metrics read)."""
+    """Collects an episode's observations into an ``EpisodeTrace`` (only the fields the metrics read). Each step
+    appends its numbers to flat lists (no numpy per step); ``trace`` makes the arrays once."""
 
-    _rows: list[tuple] = field(default_factory=list)
-    _agents: list[np.ndarray] = field(default_factory=list)
-    _labels: list[np.ndarray] = field(default_factory=list)
+    _times: list[float] = field(default_factory=list)
+    _ego: list[float] = field(default_factory=list)  # 6 a step (_EGO_ROW)
+    _counts: list[int] = field(default_factory=list)
+    _agents: list[float] = field(default_factory=list)  # 8 an agent (_AGENT_ROW)
+    _labels: list[str] = field(default_factory=list)
     _collisions: list[tuple[int, int, CollisionType]] = field(default_factory=list)
     _extent: tuple[float, float] = (4.5, 1.9)
 
     def add(self, observation: Observation) -> None:
-        ego, step = observation.ego, len(self._rows)
-        self._rows.append(
-            (observation.sim_time_s, ego.x_m, ego.y_m, ego.yaw_rad, ego.vx_mps, ego.vy_mps, ego.yaw_rate_radps)
-        )
+        ego, agents, step = observation.ego, observation.agents, len(self._times)
+        self._times.append(observation.sim_time_s)
+        self._ego.extend(_EGO_ROW(vars(ego)))
         self._extent = (ego.length_m, ego.width_m)
-        agents = observation.agents
-        self._agents.append(
-            np.array(
-                [(a.x_m, a.y_m, a.yaw_rad, a.length_m, a.width_m, a.vx_mps, a.vy_mps, a.track_id) for a in agents],
-                dtype=np.float64,
-            ).reshape(len(agents), 8)
-        )
-        self._labels.append(np.array([_CLASS_INDEX[a.label.value] for a in agents], dtype=np.int64))
+        self._counts.append(len(agents))
+        fields = list(map(vars, agents))
+        self._agents.extend(chain.from_iterable(map(_AGENT_ROW, fields)))
+        self._labels.extend(map(_AGENT_LABEL, fields))
         for event in observation.collisions:
             self._collisions.append((step, event.track_id, CollisionType(event.type)))
 
     def trace(self, road_map: RoadMap) -> EpisodeTrace:
-        rows = np.array(self._rows, dtype=np.float64).reshape(-1, 7)
+        ego = np.array(self._ego, dtype=np.float64).reshape(-1, 6)
+        agents = np.array(self._agents, dtype=np.float64).reshape(-1, 8)
+        labels = np.fromiter(map(_CLASS_INDEX.__getitem__, self._labels), dtype=np.int64, count=len(self._labels))
+        track = agents[:, 7].astype(np.int64)
+        counts = np.array(self._counts, dtype=np.intp)
+        ends = np.cumsum(counts).tolist()
+        steps = [slice(end - count, end) for end, count in zip(ends, self._counts, strict=True)]
+        rows = AgentRows(
+            step=np.repeat(np.arange(len(counts)), counts),
+            xy_m=agents[:, 0:2],
+            yaw_rad=agents[:, 2],
+            extent_m=agents[:, 3:5],
+            velocity_mps=agents[:, 5:7],
+            track_id=track,
+        )
         return EpisodeTrace(
-            sim_time_s=rows[:, 0],
-            ego_xy_m=rows[:, 1:3],
-            ego_yaw_rad=rows[:, 3],
-            ego_velocity_mps=rows[:, 4:6],
-            ego_yaw_rate_radps=rows[:, 6],
+            sim_time_s=np.array(self._times, dtype=np.float64),
+            ego_xy_m=ego[:, 0:2],
+            ego_yaw_rad=ego[:, 2],
+            ego_velocity_mps=ego[:, 3:5],
+            ego_yaw_rate_radps=ego[:, 5],
             ego_extent_m=np.array(self._extent),
-            agents_xy_m=tuple(a[:, 0:2] for a in self._agents),
-            agents_yaw_rad=tuple(a[:, 2] for a in self._agents),
-            agents_extent_m=tuple(a[:, 3:5] for a in self._agents),
-            agents_velocity_mps=tuple(a[:, 5:7] for a in self._agents),
-            agents_track_id=tuple(a[:, 7].astype(np.int64) for a in self._agents),
-            agents_class=tuple(self._labels),
+            agents_xy_m=tuple(agents[k, 0:2] for k in steps),
+            agents_yaw_rad=tuple(agents[k, 2] for k in steps),
+            agents_extent_m=tuple(agents[k, 3:5] for k in steps),
+            agents_velocity_mps=tuple(agents[k, 5:7] for k in steps),
+            agents_track_id=tuple(track[k] for k in steps),
+            agents_class=tuple(labels[k] for k in steps),
             collisions=tuple(self._collisions),
             road_map=road_map,
+            agents_end_to_end=rows,
         )
 
 
@@ -210,6 +260,37 @@ class LaneGeometry:
     connected: tuple[frozenset[int], ...]  # per lane: itself, its successors and predecessors (two hops)
     route: Path | None
     route_limits_mps: np.ndarray  # (V,) the speed limit of the route lane each route vertex belongs to
+
+    @cached_property
+    def connected_matrix(self) -> np.ndarray:
+        """(L + 1, L) ``connected`` as rows of flags, and a last row of none (for lane -1: no lane)."""
+        matrix = np.zeros((len(self.lanes) + 1, len(self.lanes)), dtype=bool)
+        for k, links in enumerate(self.connected):
+            matrix[k, list(links)] = True
+        return matrix
+
+    @cached_property
+    def bundle(self) -> PathBundle:
+        """The lanes' paths end to end (``locate`` projects onto all of them in one pass)."""
+        return PathBundle.of(tuple(lane.path for lane in self.lanes))
+
+    @cached_property
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Per lane: bounding box (``low``, ``high``: (L, 2)) and ``length`` (L,); per bundle vertex: the half-widths
+        (``half_left``, ``half_right``)."""
+        lanes = self.lanes
+        return {
+            "low": np.array([lane.low for lane in lanes]).reshape(-1, 2),
+            "high": np.array([lane.high for lane in lanes]).reshape(-1, 2),
+            "length": np.array([lane.path.length_m for lane in lanes]),
+            "half_left": np.concatenate([np.zeros(0), *(lane.half_left_m for lane in lanes)]),
+            "half_right": np.concatenate([np.zeros(0), *(lane.half_right_m for lane in lanes)]),
+        }
+
+    @cached_property
+    def route_lists(self) -> tuple[list[float], list[float]]:
+        """The route's arc lengths and vertex limits as Python floats (the reference's loop reads them one by one)."""
+        return ([] if self.route is None else self.route.s.tolist()), self.route_limits_mps.tolist()
 
     @staticmethod
     def of(road_map: RoadMap) -> "LaneGeometry":
@@ -257,21 +338,43 @@ class LaneGeometry:
     def locate(self, points_xy_m: np.ndarray, slack_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """For (P, 2) points: (P, L) whether each lies in each lane (widened by ``slack_m``), and (P, L) the lane's
         direction there (rad; NaN where outside)."""
+        inside, heading = self.locate_widened(points_xy_m, (slack_m,))
+        return inside[0], heading
+
+    def locate_widened(self, points_xy_m: np.ndarray, slacks_m: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """``locate`` for several slacks at once: (S, P, L) whether each point lies in each lane widened by each of
+        ``slacks_m``, and (P, L) the lane's direction there (NaN where outside the lane widened by the first slack).
+        Each point is projected once onto each lane whose bounding box (widened by the widest slack) holds it, all
+        (point, lane) pairs in one pass (``PathBundle``: to the bit what ``project`` gives on the lane's path)."""
         points = np.asarray(points_xy_m, dtype=np.float64).reshape(-1, 2)
-        inside = np.zeros((len(points), len(self.lanes)), dtype=bool)
-        heading = np.full(inside.shape, np.nan)
-        for k, lane in enumerate(self.lanes):
-            near = np.flatnonzero(np.all((points >= lane.low - slack_m) & (points <= lane.high + slack_m), axis=1))
-            if not len(near):
-                continue
-            path = lane.path
-            s, d = project(path, points[near])
-            vertex = np.clip(np.searchsorted(path.s, s), 0, len(path.s) - 1)
-            within = (s >= -1e-6) & (s <= path.length_m + 1e-6)
-            within &= (d <= lane.half_left_m[vertex] + slack_m) & (-d <= lane.half_right_m[vertex] + slack_m)
-            inside[near[within], k] = True
-            segment = np.clip(np.searchsorted(path.s, s, side="right") - 1, 0, len(path.heading) - 1)
-            heading[near[within], k] = path.heading[segment[within]]
+        slacks = [float(x) for x in slacks_m]
+        inside = np.zeros((len(slacks), len(points), len(self.lanes)), dtype=bool)
+        heading = np.full(inside.shape[1:], np.nan)
+        a, widest = self.arrays, max(slacks)
+        low, high = a["low"], a["high"]
+        x, y = points[:, :1], points[:, 1:]
+        box = (x >= low[:, 0] - widest) & (x <= high[:, 0] + widest) & (y >= low[:, 1] - widest)
+        point, lane = np.nonzero(box & (y <= high[:, 1] + widest))  # (M,) pairs
+        if not len(point):
+            return inside, heading
+        bundle, xy = self.bundle, points[point]
+        start, last = bundle.point_start[lane], bundle.last_segment[lane]
+        _, nearest = bundle.tree.query(np.column_stack([xy, _PATH_SEPARATION_M * lane]))
+        segments = np.stack([np.maximum(nearest - start - 1, 0), np.minimum(nearest - start, last)], axis=1)
+        s, d = _project(bundle.points, bundle.s, segments, segments + start[:, None], last[:, None], xy)
+        # the vertex each lane's own np.searchsorted(path.s, s) gives (as PathBundle finds segments), clipped to it
+        counted = np.searchsorted(bundle.path_and_s, _complex(lane, s)) - start
+        vertex = start + np.minimum(np.maximum(counted, 0), last + 1)
+        along = (s >= -1e-6) & (s <= a["length"][lane] + 1e-6)
+        half_left, half_right = a["half_left"][vertex], a["half_right"][vertex]
+        px, py = xy[:, 0], xy[:, 1]
+        for j, slack in enumerate(slacks):
+            within = (px >= low[lane, 0] - slack) & (px <= high[lane, 0] + slack) & along
+            within &= (py >= low[lane, 1] - slack) & (py <= high[lane, 1] + slack)
+            within &= (d <= half_left + slack) & (-d <= half_right + slack)
+            inside[j, point[within], lane[within]] = True
+            if j == 0:
+                heading[point[within], lane[within]] = bundle.yaw_at(lane[within], s[within])
         return inside, heading
 
 
@@ -294,14 +397,16 @@ def _box_corners(xy: np.ndarray, yaw: np.ndarray, extent: np.ndarray) -> np.ndar
 
 
 def _overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Separating-axis test of boxes (..., 4, 2) against (..., 4, 2): (...) whether they overlap."""
-    result = np.ones(np.broadcast_shapes(a.shape, b.shape)[:-2], dtype=bool)
-    for box in (a, b):
-        for edge in (box[..., 1, :] - box[..., 0, :], box[..., 2, :] - box[..., 1, :]):
-            axis = np.stack([-edge[..., 1], edge[..., 0]], axis=-1)[..., None, :]
-            pa, pb = np.sum(a * axis, axis=-1), np.sum(b * axis, axis=-1)
-            result &= (pa.max(-1) > pb.min(-1)) & (pb.max(-1) > pa.min(-1))
-    return result
+    """Separating-axis test of boxes (N, 4, 2) against (N, 4, 2): (N,) whether they overlap. The four axes (each
+    box's two edge normals) at once, corners and axes first (numpy reduces over a short last axis slowly); each
+    projection is x * axis_x + y * axis_y."""
+    ax, ay = np.ascontiguousarray(a.transpose(2, 1, 0))  # (4 corners, N) each
+    bx, by = np.ascontiguousarray(b.transpose(2, 1, 0))
+    normal_y = np.concatenate([ax[1:3] - ax[0:2], bx[1:3] - bx[0:2]])  # (4 axes, N): the edges' x ...
+    normal_x = -np.concatenate([ay[1:3] - ay[0:2], by[1:3] - by[0:2]])  # ... and minus their y
+    pa = ax[:, None] * normal_x + ay[:, None] * normal_y  # (4 corners, 4 axes, N)
+    pb = bx[:, None] * normal_x + by[:, None] * normal_y
+    return np.all((pa.max(0) > pb.min(0)) & (pb.max(0) > pa.min(0)), axis=0)
 
 
 # ------------------------------------------------------------------------------------------ the shared context
@@ -328,8 +433,17 @@ class TraceContext:
         return np.hypot(self.trace.ego_velocity_mps[:, 0], self.trace.ego_velocity_mps[:, 1])
 
     @cached_property
+    def _lanes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ego's centre (T rows) and then its corners (4 T rows) against every lane: (2, 5 T, L) inside, as
+        is and widened by the drivable-area tolerance, and (5 T, L) the lane's direction (``locate_widened``)."""
+        points = np.concatenate([self.trace.ego_xy_m, self.corners.reshape(-1, 2)])
+        return self.geometry.locate_widened(points, (0.0, DRIVABLE_AREA_TOLERANCE_M))
+
+    @cached_property
     def centre_lanes(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.geometry.locate(self.trace.ego_xy_m)
+        inside, heading = self._lanes
+        steps = self.trace.steps
+        return inside[0, :steps], heading[:steps]
 
     @cached_property
     def aligned(self) -> np.ndarray:
@@ -346,19 +460,15 @@ class TraceContext:
     @cached_property
     def off_road(self) -> np.ndarray:
         """(T,) some corner more than the tolerance outside every lane."""
-        inside, _ = self.geometry.locate(self.corners.reshape(-1, 2), DRIVABLE_AREA_TOLERANCE_M)
+        inside = self._lanes[0][1, self.trace.steps :]
         corner_on_road: np.ndarray = inside.any(axis=1).reshape(-1, 4)
         return ~np.all(corner_on_road, axis=1)
 
     @cached_property
     def across_lanes(self) -> np.ndarray:
         """(T,) the ego's footprint is not within its own lane (with the lanes it continues into)."""
-        inside, _ = self.geometry.locate(self.corners.reshape(-1, 2))
-        inside = inside.reshape(self.trace.steps, 4, -1)
-        own = np.zeros((self.trace.steps, len(self.geometry.lanes)), dtype=bool)
-        for t, lane in enumerate(self.ego_lane):
-            if lane >= 0:
-                own[t, list(self.geometry.connected[lane])] = True
+        inside = self._lanes[0][0, self.trace.steps :].reshape(self.trace.steps, 4, -1)
+        own = self.geometry.connected_matrix[self.ego_lane]  # lane -1: the matrix's last row, no lane
         corner_in_own: np.ndarray = np.any(inside & own[:, None, :], axis=2)
         return (self.ego_lane < 0) | ~np.all(corner_in_own, axis=1)
 
@@ -372,13 +482,14 @@ class TraceContext:
         start = float(s[0])
         progress = float(np.max(s) - start)
         # the reference: driving the route at its lanes' limits from the start, for the episode's time, to its end
-        limits = self.geometry.route_limits_mps
+        route_s, limits = self.geometry.route_lists  # Python floats: the same arithmetic, without numpy per vertex
+        length, last = route.length_m, len(route_s) - 1
         reference, position, remaining = 0.0, start, self.trace.duration_s
-        while remaining > 1e-9 and position < route.length_m - 1e-9:
-            vertex = min(int(np.searchsorted(route.s, position, side="right")), len(route.s) - 1)
-            limit = float(limits[vertex - 1 if vertex > 0 else 0])
-            step = min(remaining, max((route.s[vertex] - position) / limit, 1e-3))
-            advance = min(limit * step, route.length_m - position)
+        while remaining > 1e-9 and position < length - 1e-9:
+            vertex = min(bisect_right(route_s, position), last)  # np.searchsorted(route.s, position, "right")
+            limit = limits[vertex - 1 if vertex > 0 else 0]
+            step = min(remaining, max((route_s[vertex] - position) / limit, 1e-3))
+            advance = min(limit * step, length - position)
             position, reference, remaining = position + advance, reference + advance, remaining - step
         return progress, reference
 
@@ -461,7 +572,8 @@ class LaneCompliance(DrivingMetric):
     def _unexplained(context: TraceContext) -> int:
         """Steps across lanes, less the stretches that end in another lane (not one the ego's lane continues
         into) within LANE_CHANGE_MAX_S: those are lane changes."""
-        across, lane, connected = context.across_lanes, context.ego_lane, context.geometry.connected
+        across, lane = context.across_lanes.tolist(), context.ego_lane.tolist()
+        connected = context.geometry.connected
         limit = int(round(LANE_CHANGE_MAX_S / context.trace.dt_s))
         count, t, steps = 0, 0, len(across)
         while t < steps:
@@ -578,18 +690,19 @@ class Comfort(DrivingMetric):
             return savgol_filter(x, window, min(2, window - 1), deriv=1, delta=dt, axis=0, mode="interp")
 
         yaw = np.unwrap(t.ego_yaw_rad)
-        accel = derivative(t.ego_velocity_mps)
+        first = derivative(np.column_stack([t.ego_velocity_mps, yaw]))  # the filter treats each column alone
+        accel, yaw_rate = first[:, 0:2], first[:, 2]
         c, s = np.cos(yaw), np.sin(yaw)
         lon = c * accel[:, 0] + s * accel[:, 1]
-        jerk = derivative(accel)
-        yaw_rate = derivative(yaw)
+        second = derivative(np.column_stack([accel, yaw_rate, lon]))
+        jerk, yaw_accel, lon_jerk = second[:, 0:2], second[:, 2], second[:, 3]
         return {
             "min_lon_accel_mps2": lon,
             "max_lon_accel_mps2": lon,
             "max_abs_lat_accel_mps2": np.abs(-s * accel[:, 0] + c * accel[:, 1]),
             "max_abs_yaw_rate_radps": np.abs(yaw_rate),
-            "max_abs_yaw_accel_radps2": np.abs(derivative(yaw_rate)),
-            "max_abs_lon_jerk_mps3": np.abs(derivative(lon)),
+            "max_abs_yaw_accel_radps2": np.abs(yaw_accel),
+            "max_abs_lon_jerk_mps3": np.abs(lon_jerk),
             "max_abs_mag_jerk_mps3": np.hypot(jerk[:, 0], jerk[:, 1]),
         }
 
@@ -615,22 +728,25 @@ class TimeToCollision(DrivingMetric):
         within the horizon are left out before the boxes are tested."""
         t = context.trace
         ttc = np.full(t.steps, np.inf)
-        counts = np.array([len(a) for a in t.agents_xy_m])
-        if not counts.sum():
+        rows = t.agent_rows
+        if not len(rows.step):
             return ttc
-        step = np.repeat(np.arange(t.steps), counts)
-        xy, v = np.concatenate(t.agents_xy_m), np.concatenate(t.agents_velocity_mps)
-        yaw, extent = np.concatenate(t.agents_yaw_rad), np.concatenate(t.agents_extent_m)
-        track = np.concatenate(t.agents_track_id)
+        step, xy, v, yaw, extent = rows.step, rows.xy_m, rows.velocity_mps, rows.yaw_rad, rows.extent_m
+        track = rows.track_id
         hit_at = {tr: at for at, tr, _ in t.collisions}
-        first_hit = np.array([hit_at.get(int(tr), t.steps) for tr in track]) if hit_at else np.full(len(track), t.steps)
+        first_hit = np.full(len(track), t.steps)
+        for tr, at in hit_at.items():
+            first_hit[track == tr] = at
         ego_xy, ego_v, ego_yaw = t.ego_xy_m[step], t.ego_velocity_mps[step], t.ego_yaw_rad[step]
         rel, dv = xy - ego_xy, v - ego_v
         across = context.across_lanes[step] if context.has_lanes else np.zeros(len(step), dtype=bool)
-        ahead = rel[:, 0] * np.cos(ego_yaw) + rel[:, 1] * np.sin(ego_yaw) > 0.0
-        # the closest the centres come within the horizon, at constant relative velocity
-        closing = np.clip(-np.sum(rel * dv, axis=1) / np.maximum(np.sum(dv * dv, axis=1), 1e-12), 0.0, TTC_HORIZON_S)
-        nearest = np.linalg.norm(rel + closing[:, None] * dv, axis=1)
+        ahead = rel[:, 0] * np.cos(t.ego_yaw_rad)[step] + rel[:, 1] * np.sin(t.ego_yaw_rad)[step] > 0.0
+        # the closest the centres come within the horizon, at constant relative velocity (sums of two terms written
+        # out: the same numbers as np.sum and np.linalg.norm over the pair's axis)
+        dot, dv2 = rel[:, 0] * dv[:, 0] + rel[:, 1] * dv[:, 1], dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1]
+        closing = np.clip(-dot / np.maximum(dv2, 1e-12), 0.0, TTC_HORIZON_S)
+        gap = rel + closing[:, None] * dv
+        nearest = np.sqrt(gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1])
         reach = 0.5 * (float(np.hypot(*t.ego_extent_m)) + np.hypot(extent[:, 0], extent[:, 1]))
         keep = (context.speed_mps[step] > STOPPED_SPEED_MPS) & (first_hit > step) & (nearest < reach)
         keep &= ahead | across
@@ -639,17 +755,16 @@ class TimeToCollision(DrivingMetric):
             return ttc
         times = TTC_STEP_S * np.arange(1, int(round(TTC_HORIZON_S / TTC_STEP_S)) + 1)  # (K,)
         future = times[None, :, None]
-        ego_future = _box_corners(
-            ego_xy[idx, None, :] + future * ego_v[idx, None, :],
-            np.broadcast_to(ego_yaw[idx, None], (len(idx), len(times))),
-            np.broadcast_to(t.ego_extent_m, (len(idx), len(times), 2)),
-        )
-        agent_future = _box_corners(
-            xy[idx, None, :] + future * v[idx, None, :],
-            np.broadcast_to(yaw[idx, None], (len(idx), len(times))),
-            np.broadcast_to(extent[idx, None, :], (len(idx), len(times), 2)),
-        )
-        meets = _overlap(ego_future, agent_future)  # (M, K)
+        ego_at = ego_xy[idx, None, :] + future * ego_v[idx, None, :]  # (M, K, 2) the centres along the horizon
+        agent_at = xy[idx, None, :] + future * v[idx, None, :]
+        # two boxes overlap only while their centres are within the sum of their half-diagonals (``reach``; the
+        # margin keeps every pair the box test could find): the test runs on those (pair, time) entries alone
+        gap = agent_at - ego_at
+        pair, when = np.nonzero(np.hypot(gap[..., 0], gap[..., 1]) <= reach[idx, None] + 1e-6)
+        ego_future = _box_corners(ego_at[pair, when], ego_yaw[idx[pair]], t.ego_extent_m)
+        agent_future = _box_corners(agent_at[pair, when], yaw[idx[pair]], extent[idx[pair]])
+        meets = np.zeros((len(idx), len(times)), dtype=bool)  # (M, K)
+        meets[pair, when] = _overlap(ego_future, agent_future)
         met = meets.any(1)
         np.minimum.at(ttc, step[idx[met]], times[np.argmax(meets[met], axis=1)])
         return ttc

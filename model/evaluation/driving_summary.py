@@ -84,11 +84,22 @@ def bootstrap_mean(values: Sequence[float], resamples: np.ndarray | None = None)
     data = np.asarray(values, dtype=np.float64)
     if not len(data):
         return MeanInterval()
-    index = _resamples(len(data)) if resamples is None else resamples
-    means = data[index].mean(axis=1)
+    return bootstrap_means(data[None, :], _resamples(len(data)) if resamples is None else resamples)[0]
+
+
+def bootstrap_means(data: np.ndarray, resamples: np.ndarray) -> list[MeanInterval]:
+    """``bootstrap_mean`` of each row of ``data`` (K terms, n episodes) with the same resamples, in one pass: each
+    row's numbers are those ``bootstrap_mean`` gives it alone (the means and percentiles run along each row)."""
+    # np.take, not data[:, resamples]: that result has the terms innermost, and numpy sums its strided rows in
+    # another order; take's rows are contiguous, summed as bootstrap_mean sums each term's
+    means = np.take(data, resamples, axis=1).mean(axis=2)  # (K, resamples)
     alpha = 1.0 - CONFIDENCE
-    low, high = np.percentile(means, [100 * alpha / 2, 100 * (1 - alpha / 2)])
-    return MeanInterval(mean=float(data.mean()), ci95_low=float(low), ci95_high=float(high), episodes=len(data))
+    low, high = np.percentile(means, [100 * alpha / 2, 100 * (1 - alpha / 2)], axis=1)
+    centre, n = data.mean(axis=1), data.shape[1]
+    return [
+        MeanInterval(mean=float(m), ci95_low=float(lo), ci95_high=float(hi), episodes=n)
+        for m, lo, hi in zip(centre, low, high, strict=True)
+    ]
 
 
 def _resamples(n: int) -> np.ndarray:
@@ -118,31 +129,31 @@ class DrivingSummary(BaseModel):
         if not scored:
             return None
         drives: list[DrivingTerms] = [d for _, d in scored]
-        index = _resamples(len(drives))
-
-        def summary(values: list[float | None], reason: str | None) -> MeanInterval:
-            measured = [v for v in values if v is not None]
-            if len(measured) == len(values):
-                return bootstrap_mean(measured, index)
-            if not measured:
-                return MeanInterval(not_measured=reason or "not measured")
-            return bootstrap_mean(measured)  # some episodes measured it: their own resamples
-
-        terms = {
-            term: summary(
-                [getattr(d, term) for d in drives],
-                next((d.not_measured[term] for d in drives if term in d.not_measured), None),
-            )
-            for term in SUMMARY_TERMS
+        columns: dict[tuple[str, str], list[float | None]] = {
+            **{("terms", term): [getattr(d, term) for d in drives] for term in SUMMARY_TERMS},
+            **{("multipliers", k): [d.nuplan_multipliers.get(k) for d in drives] for k in NUPLAN_MULTIPLIERS},
+            **{("weighted", k): [d.nuplan_weighted.get(k) for d in drives] for k in NUPLAN_WEIGHTED},
         }
+        # the terms every episode measured, in one pass with the same resamples for all
+        complete = [key for key, values in columns.items() if None not in values]
+        data = np.array([columns[key] for key in complete], dtype=np.float64).reshape(len(complete), len(drives))
+        batch = dict(zip(complete, bootstrap_means(data, _resamples(len(drives))), strict=True))
+
+        def summary(group: str, name: str) -> MeanInterval:
+            if (group, name) in batch:
+                return batch[group, name]
+            measured = [v for v in columns[group, name] if v is not None]
+            if measured:
+                return bootstrap_mean(measured)  # some episodes measured it: their own resamples
+            reason = next((d.not_measured[name] for d in drives if group == "terms" and name in d.not_measured), None)
+            return MeanInterval(not_measured=reason or "not measured")
+
         minima = [d.min_ttc_s for d in drives if d.min_ttc_s is not None]
         return cls(
             episodes=len(drives),
-            terms=terms,
-            nuplan_multipliers={
-                k: summary([d.nuplan_multipliers.get(k) for d in drives], None) for k in NUPLAN_MULTIPLIERS
-            },
-            nuplan_weighted={k: summary([d.nuplan_weighted.get(k) for d in drives], None) for k in NUPLAN_WEIGHTED},
+            terms={term: summary("terms", term) for term in SUMMARY_TERMS},
+            nuplan_multipliers={k: summary("multipliers", k) for k in NUPLAN_MULTIPLIERS},
+            nuplan_weighted={k: summary("weighted", k) for k in NUPLAN_WEIGHTED},
             at_fault_collisions_per_1000_miles=RatePer1000Miles.of(
                 int(sum(d.at_fault_collisions or 0 for d in drives)), sum(e.miles for e, _ in scored)
             ),
