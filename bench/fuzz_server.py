@@ -99,6 +99,7 @@ def main() -> int:
     parser.add_argument("--phase-seconds", type=float, default=10.0, help="length of the before and after phases")
     parser.add_argument("--timeout", type=float, default=10.0, help="per query, seconds")
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--log", type=Path, help="keep the server's log here (grep it for Traceback)")
     args = parser.parse_args()
 
     endpoint = free_endpoint()
@@ -126,6 +127,9 @@ def main() -> int:
                 server.terminate()
                 server.wait(30)
         lines = log_path.read_text(errors="replace").splitlines()
+        if args.log is not None:
+            args.log.parent.mkdir(parents=True, exist_ok=True)
+            args.log.write_text("\n".join(lines) + "\n")
     report = {
         "per_category": args.per_category,
         "seed": args.seed,

@@ -29,6 +29,9 @@ class InboxLimits:
     inbox_messages: int
     inbox_bytes: int
     max_message_bytes: int
+    world_maps_per_s: float = 8.0
+    """Maps a world may send per second (a burst of twice that): a map costs the loop a decode and a conversion
+    (~13 ms for 0.2 MB of lanes), a step a fraction of it, and a world sends one map per episode."""
 
 
 class Admission(str):
@@ -56,13 +59,14 @@ class _Bucket:
 
 
 class _Source(Generic[Item]):
-    __slots__ = ("queue", "messages", "bytes", "last_s", "tail_replaceable")
+    __slots__ = ("queue", "messages", "bytes", "maps", "last_s", "tail_replaceable")
 
     def __init__(self, limits: InboxLimits, now: float) -> None:
         self.queue: deque[tuple[Item, int]] = deque()
         self.messages = _Bucket(limits.world_messages_per_s, max(1.0, limits.world_messages_per_s), now)
         byte_capacity = max(limits.world_bytes_per_s, float(limits.max_message_bytes))
         self.bytes = _Bucket(limits.world_bytes_per_s, byte_capacity, now)
+        self.maps = _Bucket(limits.world_maps_per_s, max(1.0, 2 * limits.world_maps_per_s), now)
         self.last_s = now
         self.tail_replaceable = False  # the last queued item is a streaming observation a newer one may replace
 
@@ -91,13 +95,20 @@ class Inbox(Generic[Item]):
         return self._bytes
 
     def offer(
-        self, source: str, nbytes: int, make: Callable[[], Item], replaceable: bool = False, exempt: bool = False
+        self,
+        source: str,
+        nbytes: int,
+        make: Callable[[], Item],
+        replaceable: bool = False,
+        exempt: bool = False,
+        costly: bool = False,
     ) -> Admission:
         """Queue ``make()`` for ``source`` if its quotas and the inbox's caps allow; else the reason it is refused.
         ``make`` (which copies the payload out of Zenoh) runs only for what is admitted.
 
         ``replaceable``: a streaming observation, which replaces the source's last queued item when that is one
-        too. ``exempt``: not counted against the source's rates (liveliness changes, which carry no payload)."""
+        too. ``exempt``: not counted against the source's rates (liveliness changes, which carry no payload).
+        ``costly``: a map, counted against the source's maps per second too."""
         limits = self.limits
         now = time.monotonic()
         with self._lock:
@@ -121,6 +132,8 @@ class Inbox(Generic[Item]):
                     return self._refuse("source_pending")
                 if not state.messages.take(1, now) or not state.bytes.take(nbytes, now):
                     return self._refuse("source_rate")
+                if costly and not state.maps.take(1, now):
+                    return self._refuse("source_maps")
             if self._messages >= limits.inbox_messages:
                 return self._refuse("inbox_messages")
             if self._bytes + nbytes > limits.inbox_bytes:

@@ -66,7 +66,10 @@ SWEEP_INTERVAL_S = 1.0
 REFUSED_QUERIES_KEPT = 256
 """Over-quota queries kept to be answered rate_limited; past that they end unanswered (the querier times out)."""
 TRIM_AFTER_BYTES = 64 * 1024 * 1024
-"""Payload bytes handled since the last trim after which the loop returns the C heap's free memory."""
+"""Payload bytes handled since the last trim after which the loop returns the C heap's free memory (during a burst)."""
+TRIM_QUIET_BYTES = 1024 * 1024
+"""A second with fewer payload bytes than this ends a burst: what was handled since the last trim (this much or
+more) is trimmed then, so that a burst's tail, under TRIM_AFTER_BYTES, is not kept."""
 _EXPECTED = {
     "hello": WorldHello,
     "step": Observation,
@@ -181,6 +184,7 @@ class Server:
         self._refused_puts: Counter[str] = Counter()  # source -> puts dropped unread since the last report
         self._presence: dict[str, tuple[bool, bool]] = {}  # world id -> (a token went, alive now)
         self._bytes_since_trim = 0
+        self._bytes_at_sweep = 0  # _bytes_since_trim at the previous sweep
         self.unscoped_hello = False  # set by start: the 1.0 hello on server/info is accepted
         self._stop = threading.Event()
         self._stop_asked = False  # set by request_stop: a plain flag, so that a signal handler takes no lock
@@ -201,6 +205,7 @@ class Server:
                 "lets every world query server/**; worlds say hello on their own keys"
             )
         self.unscoped_hello = self.serves_unscoped and (s.unscoped_hello if s.unscoped_hello is not None else not acl)
+        _limit_malloc_arenas()  # before Zenoh's threads and the loop's exist: they share the arenas that trim empties
         self._session = open_session(
             s.zenoh_mode,
             listen=listen,
@@ -337,6 +342,7 @@ class Server:
                 _source_of(key),
                 nbytes,
                 lambda: _Event(kind, key, zbytes.to_bytes() if zbytes is not None else None, query),
+                costly=kind == "map",
             )
             if refused:
                 with self._side_lock:
@@ -349,7 +355,11 @@ class Server:
             key, zbytes = str(sample.key_expr), sample.payload
             source = _source_of(key)
             refused = self._events.offer(
-                source, len(zbytes), lambda: _Event(kind, key, zbytes.to_bytes()), replaceable=kind == "observation"
+                source,
+                len(zbytes),
+                lambda: _Event(kind, key, zbytes.to_bytes()),
+                replaceable=kind == "observation",
+                costly=kind == "map",
             )
             if refused:
                 with self._side_lock:
@@ -380,6 +390,7 @@ class Server:
             "source_pending": f"more than {self.settings.world_pending} of this world's messages are waiting",
             "source_rate": f"over this world's quota of {self.settings.world_messages_per_s:g} messages and "
             f"{self.settings.world_bytes_per_s} bytes per second",
+            "source_maps": f"over this world's quota of {self._events.limits.world_maps_per_s:g} maps per second",
         }.get(reason, "the server's inbox is full")
         return ProtocolError(ErrorCode.RATE_LIMITED, f"{what}: dropped unread; slow down")
 
@@ -452,11 +463,21 @@ class Server:
     def _trim_after_burst(self) -> None:
         """Once a second after a burst of large payloads, hand the C heap's free pages back to the system (glibc
         keeps them in its arenas otherwise, and a flood's RSS stayed for good; bench/flood.py measures it)."""
-        if self._bytes_since_trim >= TRIM_AFTER_BYTES:
-            self._bytes_since_trim = 0
+        handled = self._bytes_since_trim
+        burst_ended = handled >= TRIM_QUIET_BYTES and handled - self._bytes_at_sweep < TRIM_QUIET_BYTES
+        if handled >= TRIM_AFTER_BYTES or burst_ended:
+            handled = self._bytes_since_trim = 0
             _malloc_trim()
+        self._bytes_at_sweep = handled
 
     def _handle(self, events: list[_Event]) -> None:
+        """One round (one event per source): its steps are planned and answered before its maps are decoded, so
+        that a world's step does not wait for another world's map (a round holds at most one event of a world,
+        so no step here needs a map of this round)."""
+        maps = [event for event in events if event.kind == "map"]
+        if maps:
+            self._handle([event for event in events if event.kind != "map"])
+            events = maps
         steps: dict[str, list[_PendingStep]] = {}
         for event in events:
             if self._stop.is_set():  # a stop does not wait for the backlog
@@ -809,6 +830,21 @@ def _episode_and_step(header: dict[str, Any] | None) -> tuple[int | None, int | 
 
 
 _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6") if os.name == "posix" else None
+MALLOC_ARENAS = 2
+"""glibc malloc arenas the server's threads share (``M_ARENA_MAX``; the ``MALLOC_ARENA_MAX`` variable overrides it).
+``malloc_trim`` empties every arena's free pages but shrinks only the main arena's top: each thread arena keeps a
+top of up to twice the largest message freed in it, and with glibc's default (8 per core) Zenoh's receiving
+threads and the loop held ~28 MB after a flood of 4 MB headers (bench/flood.py: 117.7 -> 145.7 MB; 117.4 -> 121.4
+with two arenas; torch and ONNX Runtime latencies unchanged)."""
+_M_ARENA_MAX = -8  # glibc's mallopt parameter number
+
+
+def _limit_malloc_arenas() -> None:
+    """``mallopt(M_ARENA_MAX, MALLOC_ARENAS)`` unless ``MALLOC_ARENA_MAX`` is set: it applies to threads that have
+    not allocated yet (in ``bcssn-sim serve`` that is all but the main thread when the server starts)."""
+    mallopt = getattr(_LIBC, "mallopt", None)
+    if mallopt is not None and "MALLOC_ARENA_MAX" not in os.environ:
+        mallopt(_M_ARENA_MAX, MALLOC_ARENAS)
 
 
 def _malloc_trim() -> None:

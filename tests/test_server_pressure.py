@@ -3,8 +3,10 @@ is still served; what is over quota is refused rate_limited, unread; wildcard ke
 server's listeners stay on loopback; a stop does not wait for the backlog. Real Zenoh on loopback, no timings
 asserted except that a stop ends long before its backlog would."""
 
+import dataclasses
 import json
 import logging
+import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -13,6 +15,7 @@ from contextlib import contextmanager
 import pytest
 import zenoh
 
+from bcssn_sim.run.processes import constant_velocity_serve_command, start_server
 from bridge.client import WorldClient
 from bridge.endpoints import DEFAULT_ENDPOINT, free_endpoint
 from bridge.session import open_session, zenoh_config
@@ -173,6 +176,7 @@ def test_hellos_for_many_world_ids_are_logged_as_a_summary(endpoint, caplog):
 @pytest.mark.slow
 def test_a_stop_does_not_wait_for_the_backlog(endpoint):
     server = start(endpoint, world_pending=64, inbox_messages=100_000, world_bytes_per_s=1 << 30)
+    server._events.limits = dataclasses.replace(server._events.limits, world_maps_per_s=1e9)  # a backlog of maps
     big_map = encode(probe_map("backlog").model_copy(update={"lanes": probe_map("backlog").lanes * 200}))
     senders = [open_session("client", connect=[endpoint]) for _ in range(4)]
     try:
@@ -199,3 +203,102 @@ def test_listeners_stay_on_loopback_unless_named(tmp_path):
     named = tmp_path / "named.json5"
     named.write_text(json.dumps({"listen": {"endpoints": ["tcp/127.0.0.1:7999"]}}))
     assert json.loads(zenoh_config("router", config_file=named).get_json("listen/endpoints")) == ["tcp/127.0.0.1:7999"]
+
+
+def test_maps_past_a_worlds_map_quota_are_answered_rate_limited(endpoint):
+    """A map costs the loop a decode and a conversion: a world that sends maps faster than its quota (a burst of
+    twice world_maps_per_s) gets rate_limited for the rest, every query answered."""
+    with serving(endpoint, world_pending=64) as (server, session):
+        assert isinstance(hello(session, "mapper"), ServerInfo)
+        payload = encode(probe_map("mapper"))
+        handlers = [session.get(keys.map_("mapper"), payload=payload, timeout=10) for _ in range(60)]
+        answers = [[codec.decode(r.ok.payload.to_bytes()) for r in h if r.ok is not None] for h in handlers]
+        assert all(len(a) == 1 for a in answers), answers
+        limited = [a[0] for a in answers if isinstance(a[0], ErrorMessage)]
+        assert limited and all(e.code == ErrorCode.RATE_LIMITED for e in limited)
+        assert sum(isinstance(a[0], ServerInfo) for a in answers) >= 16
+        assert server.inbox_stats().get("source_maps", 0) == len(limited)
+
+
+def quiet_server() -> Server:
+    """A server that is never started: its loop's methods called by hand."""
+    return Server(ServerSettings(planner="constant-velocity", recording=False), make_planner("constant-velocity"))
+
+
+def test_a_bursts_tail_under_the_trim_threshold_is_trimmed_once_the_burst_ends(monkeypatch):
+    import server.server as server_module
+
+    trims: list[int] = []
+    monkeypatch.setattr(server_module, "_malloc_trim", lambda: trims.append(1))
+    server = quiet_server()
+    server._bytes_since_trim = 3 * server_module.TRIM_QUIET_BYTES  # a burst's tail, far under TRIM_AFTER_BYTES
+    server._trim_after_burst()  # the second it arrived in: still a burst
+    assert trims == []
+    server._trim_after_burst()  # a quiet second: the burst ended
+    assert trims == [1]
+    server._trim_after_burst()
+    assert trims == [1]
+
+
+def test_a_rounds_steps_are_planned_before_its_maps_are_decoded(monkeypatch):
+    from server.server import _Event
+
+    server = quiet_server()
+    order: list[str] = []
+    monkeypatch.setattr(server, "_dispatch", lambda event: order.append(event.kind))
+    monkeypatch.setattr(server, "_plan", lambda pending: order.append("plan"))
+    server._handle([_Event("map", keys.map_("a")), _Event("step", keys.step("b")), _Event("episode", keys.step("c"))])
+    assert order == ["step", "episode", "plan", "map", "plan"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_serve_process_flooded_with_maps_exits_soon_after_a_signal(endpoint, signum):
+    """bcssn-sim serve under a flood: the signal stops it within about two seconds (bench/flood.py: 0.4-0.8 s on a
+    loaded 2-core machine); the bound here is generous."""
+    server, _ = start_server(constant_velocity_serve_command(endpoint))
+    done = threading.Event()
+    try:
+        with open_session("client", connect=[endpoint]) as session:
+            assert isinstance(hello(session, "flood"), ServerInfo)
+            payload = encode(probe_map("flood").model_copy(update={"lanes": probe_map("flood").lanes * 500}))
+
+            def flood() -> None:
+                while not done.is_set():
+                    session.put(keys.map_("flood"), payload)
+
+            thread = threading.Thread(target=flood, daemon=True)
+            thread.start()
+            time.sleep(2.0)
+            began = time.monotonic()
+            server.send_signal(signum)
+            assert server.wait(timeout=20) == 0
+            assert time.monotonic() - began < 10.0
+            done.set()
+            thread.join(timeout=10)
+    finally:
+        done.set()
+        if server.poll() is None:
+            server.kill()
+            server.wait()
+
+
+def test_the_server_caps_mallocs_arenas_unless_the_environment_names_a_number(monkeypatch):
+    """Thread arenas keep their tops after malloc_trim (a flood's RSS stayed): the server shares two between its
+    threads, unless MALLOC_ARENA_MAX says otherwise."""
+    import server.server as server_module
+
+    calls: list[tuple[int, int]] = []
+
+    class Libc:
+        def mallopt(self, parameter: int, value: int) -> int:
+            calls.append((parameter, value))
+            return 1
+
+    monkeypatch.setattr(server_module, "_LIBC", Libc())
+    monkeypatch.delenv("MALLOC_ARENA_MAX", raising=False)
+    server_module._limit_malloc_arenas()
+    assert calls == [(-8, server_module.MALLOC_ARENAS)]
+    monkeypatch.setenv("MALLOC_ARENA_MAX", "8")
+    server_module._limit_malloc_arenas()
+    assert len(calls) == 1
