@@ -175,29 +175,42 @@ def test_hellos_for_many_world_ids_are_logged_as_a_summary(endpoint, caplog):
 
 @pytest.mark.slow
 def test_a_stop_does_not_wait_for_the_backlog(endpoint, caplog):
-    """A stop drops what is queued instead of handling it: the messages it drops are (nearly) all those queued
-    when it was asked, whatever the loop's speed (a loop that drained the backlog first would drop none)."""
+    """A stop drops what is queued instead of handling it. The loop is held inside one event while maps pile up
+    (on its own it keeps up with four senders, so no backlog would form), then a stop is asked and the loop let
+    go: the stopping server drops the backlog, which a server that drained it first would not."""
     server = start(endpoint, world_pending=64, inbox_messages=100_000, world_bytes_per_s=1 << 30)
-    server._events.limits = dataclasses.replace(server._events.limits, world_maps_per_s=1e9)  # a backlog of maps
+    server._events.limits = dataclasses.replace(server._events.limits, world_maps_per_s=1e9)
+    held, release = threading.Event(), threading.Event()
+    handle = server._handle
+
+    def held_handle(events):
+        held.set()
+        release.wait(60.0)
+        handle(events)
+
+    server._handle = held_handle
     big_map = encode(probe_map("backlog").model_copy(update={"lanes": probe_map("backlog").lanes * 200}))
     senders = [open_session("client", connect=[endpoint]) for _ in range(4)]
     try:
-        # Puts made before a new client's session has learnt of the server's subscriber go nowhere, and Zenoh
-        # drops puts under congestion: keep sending until there is a backlog (bounded), not a fixed count.
-        deadline = time.monotonic() + 60.0
+        deadline = time.monotonic() + 60.0  # puts before a session knows the subscriber go nowhere: keep sending
         while len(server._events) < 200 and time.monotonic() < deadline:
             for i, sender in enumerate(senders):
                 for world in range(25):
                     sender.put(keys.map_(f"b{i}-{world}"), big_map)
         queued = len(server._events)
-        assert queued >= 200, server.inbox_stats()
-        began = time.monotonic()
+        assert held.is_set() and queued >= 200, server.inbox_stats()
+        stopper = threading.Thread(target=server.stop)
         with caplog.at_level(logging.WARNING, logger="server.server"):
-            server.stop()
-        assert time.monotonic() - began < 10.0
+            began = time.monotonic()
+            stopper.start()
+            assert wait_until(server._stop.is_set, timeout_s=10)
+            release.set()  # the loop ends its one event and sees the stop
+            stopper.join(30.0)
+            assert not stopper.is_alive() and time.monotonic() - began < 10.0
         dropped = [r.args[0] for r in caplog.records if "dropped" in r.getMessage() and r.args]
         assert dropped and dropped[0] >= queued // 2, (queued, dropped)
     finally:
+        release.set()
         for sender in senders:
             sender.close()
         server.stop()
