@@ -159,14 +159,14 @@ def _argument(section: Section, name: str, info: FieldInfo) -> dict[str, Any]:
             return {**common, "action": "store_false", "help": _help(f"turn off: {about}", None, variable)}
         return {**common, "action": "store_true", "help": _help(about, None, variable)}
     common.update(help=_help(about, default, variable), metavar=extra.get("metavar", name.upper()))
-    if get_origin(kind) is tuple and isinstance(common["metavar"], str):
-        common["metavar"] = [common["metavar"]] * len(get_args(kind))
     if get_origin(kind) is list:
         (item,) = get_args(kind)
         return {**common, "action": "append", "type": _checker(item, name)}
     if get_origin(kind) is tuple:
         items = get_args(kind)
-        return {**common, "nargs": len(items), "type": _checker(items[0], name), "metavar": tuple(common["metavar"])}
+        names = common["metavar"]  # one name per item: the field's own list, or its name repeated
+        metavar = tuple(names) if isinstance(names, list) else (names,) * len(items)
+        return {**common, "nargs": len(items), "type": _checker(items[0], name), "metavar": metavar}
     if get_origin(kind) is Literal:
         return {**common, "choices": [str(c) for c in get_args(kind)], "metavar": None}
     parts = (_without_none(info.annotation), *info.metadata)  # a flag's value is never None
