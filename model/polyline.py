@@ -188,16 +188,19 @@ class PathBundle:
         """(P, M) arc lengths and lateral offsets of (M, 2) points on each path (``project`` per path)."""
         pts = np.atleast_2d(np.asarray(xy_m, dtype=np.float64))
         count, paths = len(pts), len(self.paths)
-        on_path = np.repeat(self.path_number, count)
-        every = np.tile(pts, (paths, 1))  # (P * M, 2): all points for path 0, then for path 1, ...
-        _, vertex = self.tree.query(np.column_stack([every, _PATH_SEPARATION_M * on_path]))
-        start, last = self.point_start[on_path], self.last_segment[on_path]
-        vertex = vertex - start  # each path's own numbering
-        local = np.stack(
-            [np.maximum(vertex - 1, 0), np.minimum(vertex, last)], axis=1
-        )  # (P * M, 2); vertex <= last + 1
-        along, across = _project(self.points, self.s, local, local + start[:, None], last[:, None], every)
+        # (P * M, 2): all points for path 0, then for path 1, ...
+        along, across = self.project_pairs(np.repeat(self.path_number, count), np.tile(pts, (paths, 1)))
         return along.reshape(paths, count), across.reshape(paths, count)
+
+    def project_pairs(self, path_index: np.ndarray, xy_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(Q,) arc lengths and lateral offsets of each point ``xy_m[q]`` (Q, 2) on its own path ``path_index[q]``:
+        ``project(paths[path_index[q]], xy_m[q])`` for every q (a pool of worlds asks for a different set of
+        (path, box) pairs in every world)."""
+        _, vertex = self.tree.query(np.column_stack([xy_m, _PATH_SEPARATION_M * path_index]))
+        start, last = self.point_start[path_index], self.last_segment[path_index]
+        vertex = vertex - start  # each path's own numbering
+        local = np.stack([np.maximum(vertex - 1, 0), np.minimum(vertex, last)], axis=1)  # (Q, 2); vertex <= last + 1
+        return _project(self.points, self.s, local, local + start[:, None], last[:, None], xy_m)
 
 
 def _complex(real: np.ndarray, imag: np.ndarray) -> np.ndarray:

@@ -7,7 +7,7 @@ lane change). Scripted behaviour a scenario needs (hard braking, cutting in, a d
 is data on the agent (``AgentSpec``), not code in the scenario.
 """
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -92,8 +92,9 @@ def initial_state(specs: tuple[AgentSpec, ...]) -> TrafficState:
 
 @dataclass(frozen=True)
 class AgentTable:
-    """The agents' specs and what ``step_traffic`` needs of them as (N,) arrays. Built once per scenario, which
-    owns it (``Scenario.agent_table``), so every step of an episode uses the same arrays."""
+    """The agents' specs and what traffic's step needs of them as (N,) arrays. Built once per scenario, which
+    owns it (``Scenario.agent_table``), so every step of an episode uses the same arrays; ``layout`` is the
+    scenario alone as a one-world ``TrafficLayout`` (what ``step_traffic`` steps)."""
 
     specs: tuple[AgentSpec, ...]
     paths: PathBundle  # the distinct paths
@@ -101,9 +102,6 @@ class AgentTable:
     half_length_m: np.ndarray  # (N,) half of each agent's length
     half_width_m: np.ndarray
     extent_m: np.ndarray  # (N, 2)
-    box_path: np.ndarray  # (P * (N + 1),) the path of each row of ``paths.project`` of the N + 1 boxes, flattened
-    others: np.ndarray  # (N, N + 1) bool: box j is not agent i itself
-    row_start: np.ndarray  # (N,) i * (N + 1): where row i of an (N, N + 1) array starts, flattened
     drivers: DriverArrays
     brake_at_s: np.ndarray  # NaN: no hard brake
     brake_decel_mps2: np.ndarray
@@ -111,6 +109,12 @@ class AgentTable:
     change_offset_m: np.ndarray  # 0 and NaN trigger: no lane change
     change_duration_s: np.ndarray
     change_trigger_ahead_m: np.ndarray
+    layout: "TrafficLayout" = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        layout = TrafficLayout(1, len(self.specs), len(self.paths.paths), self.paths)
+        layout.write(0, self, np.arange(len(self.paths.paths)))
+        object.__setattr__(self, "layout", layout)
 
     @classmethod
     def of(cls, specs: tuple[AgentSpec, ...]) -> "AgentTable":
@@ -136,9 +140,6 @@ class AgentTable:
             half_length_m=0.5 * np.array([s.length_m for s in specs], dtype=np.float64),
             half_width_m=0.5 * np.array([s.width_m for s in specs], dtype=np.float64),
             extent_m=np.array([[s.length_m, s.width_m] for s in specs], dtype=np.float64).reshape(-1, 2),
-            box_path=np.repeat(np.arange(len(paths)), len(specs) + 1),
-            others=~np.eye(len(specs), len(specs) + 1, dtype=bool),
-            row_start=np.arange(len(specs)) * (len(specs) + 1),
             drivers=DriverArrays.stack([s.driver for s in specs]),
             brake_at_s=columns[0][0],
             brake_decel_mps2=columns[0][1],
@@ -149,58 +150,175 @@ class AgentTable:
         )
 
 
+# What an empty row of a layout holds: a parked, attentive car on path 0 that no one sees (``valid`` is false
+# for it everywhere), with finite numbers so that computing it never warns.
+_EMPTY_DRIVER = DriverParams(desired_speed_mps=1.0)
+_ROW_FIELDS = (
+    "half_length_m",
+    "half_width_m",
+    "brake_at_s",
+    "brake_decel_mps2",
+    "brake_hold_s",
+    "change_offset_m",
+    "change_duration_s",
+    "change_trigger_ahead_m",
+)
+_EMPTY_ROW = dict(
+    half_length_m=2.25,
+    half_width_m=0.95,
+    brake_at_s=np.nan,
+    brake_decel_mps2=0.0,
+    brake_hold_s=0.0,
+    change_offset_m=0.0,
+    change_duration_s=1.0,
+    change_trigger_ahead_m=np.nan,
+)
+
+
+class TrafficLayout:
+    """The agents of ``slots`` worlds as one table (struct of arrays): world k owns rows k * capacity ..
+    k * capacity + its agent count - 1, the rest of its region is empty. Every step is one pass of numpy calls
+    over all rows, whatever the worlds; a row sees only the boxes of its own world.
+
+    The leader search is an (A, W) array, A = slots * capacity rows, W = capacity + 1 columns: column c < capacity
+    is agent c of the row's world, the last column the world's ego (the box order of one world's ``_leaders``,
+    padded, so argmin's first minimum is the same). ``valid`` masks out the row itself and empty columns. Each
+    world's distinct paths project each of its W boxes once: queries (slot, local path p, column c), flattened.
+
+    Mutable on purpose: a pool writes a world's region when an episode starts there (``write``); one scenario's
+    own layout (``AgentTable.layout``) is written once and then only read."""
+
+    def __init__(self, slots: int, capacity: int, path_capacity: int, paths: PathBundle) -> None:
+        self.slots, self.capacity, self.path_capacity, self.paths = slots, capacity, path_capacity, paths
+        rows, width = slots * capacity, capacity + 1
+        self.row_slot = np.repeat(np.arange(slots), capacity)  # (A,) the world of each row
+        self.row_valid = np.zeros(rows, dtype=bool)
+        self.path_index = np.zeros(rows, dtype=np.int64)  # into ``paths``
+        self.local_path = np.zeros(rows, dtype=np.int64)  # into the world's own distinct paths
+        empty = {name: np.full(rows, _EMPTY_ROW[name], dtype=np.float64) for name in _ROW_FIELDS}
+        self.half_length_m, self.half_width_m = empty["half_length_m"], empty["half_width_m"]
+        self.brake_at_s, self.brake_decel_mps2 = empty["brake_at_s"], empty["brake_decel_mps2"]
+        self.brake_hold_s, self.change_offset_m = empty["brake_hold_s"], empty["change_offset_m"]
+        self.change_duration_s = empty["change_duration_s"]
+        self.change_trigger_ahead_m = empty["change_trigger_ahead_m"]
+        self.extent_m = np.column_stack([2.0 * self.half_length_m, 2.0 * self.half_width_m])
+        self.drivers = DriverArrays.stack([_EMPTY_DRIVER] * rows)
+        column = np.arange(width)
+        # (A, W) index into ``everyone`` (the A agent rows, then the slots' egos) of each column of a row
+        self.box = np.where(
+            column < capacity, capacity * self.row_slot[:, None] + column, rows + self.row_slot[:, None]
+        )
+        self.valid = np.zeros((rows, width), dtype=bool)
+        queries = np.broadcast_to(self.box[::capacity][:, None, :], (slots, path_capacity, width)) if rows else None
+        self.query_box = np.zeros(0, dtype=np.int64) if queries is None else queries.reshape(-1).copy()
+        self.query_path = np.zeros(slots * path_capacity * width, dtype=np.int64)  # into ``paths``
+        self.pair_query = np.zeros((rows, width), dtype=np.int64)  # (A, W) index into the queries
+        self._refresh_pairs(np.arange(rows))
+
+    def write(self, slot: int, table: AgentTable, path_numbers: np.ndarray) -> None:
+        """World ``slot`` holds ``table``'s agents from now on; ``path_numbers`` (P,) are its distinct paths'
+        indices in ``paths``. Needs ``len(table.specs) <= capacity`` and ``P <= path_capacity``."""
+        self.clear(slot)
+        n, rows = len(table.specs), self._region(slot)
+        own = rows[:n]
+        self.row_valid[own] = True
+        self.local_path[own] = table.path_index
+        self.path_index[own] = path_numbers[table.path_index]
+        for name in _ROW_FIELDS:
+            getattr(self, name)[own] = getattr(table, name)
+        self.extent_m[own] = table.extent_m
+        for driver_field in fields(DriverArrays):
+            getattr(self.drivers, driver_field.name)[own] = getattr(table.drivers, driver_field.name)
+        self.valid[own, :n] = ~np.eye(n, dtype=bool)
+        self.valid[own, self.capacity] = True  # the ego
+        width = self.capacity + 1
+        first = slot * self.path_capacity * width
+        self.query_path[first : first + len(path_numbers) * width] = np.repeat(path_numbers, width)
+        self._refresh_pairs(own)
+
+    def clear(self, slot: int) -> None:
+        """World ``slot`` has no agents."""
+        rows = self._region(slot)
+        self.row_valid[rows] = False
+        self.valid[rows] = False
+        self.local_path[rows] = self.path_index[rows] = 0
+        for name in _ROW_FIELDS:
+            getattr(self, name)[rows] = _EMPTY_ROW[name]
+        self.extent_m[rows] = [2.0 * _EMPTY_ROW["half_length_m"], 2.0 * _EMPTY_ROW["half_width_m"]]
+        for driver_field in fields(DriverArrays):
+            getattr(self.drivers, driver_field.name)[rows] = getattr(_EMPTY_DRIVER, driver_field.name)
+        width = self.capacity + 1
+        first = slot * self.path_capacity * width
+        self.query_path[first : first + self.path_capacity * width] = 0
+        self._refresh_pairs(rows)
+
+    def _region(self, slot: int) -> np.ndarray:
+        return np.arange(slot * self.capacity, (slot + 1) * self.capacity)
+
+    def _refresh_pairs(self, rows: np.ndarray) -> None:
+        width = self.capacity + 1
+        base = (self.row_slot[rows] * self.path_capacity + self.local_path[rows]) * width
+        self.pair_query[rows] = base[:, None] + np.arange(width)
+
+
 def agent_boxes(table: AgentTable, state: TrafficState, sim_time_s: float) -> Boxes:
     """World-frame boxes of the agents; heading and velocity include the lateral motion of a lane change."""
     if not table.specs:
         return Boxes(np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
-    xy, path_yaw = table.paths.pose_at(table.path_index, state.s_m, state.d_m)
-    lateral_mps = _lane_change_rate(table, state.lane_change_start_s, sim_time_s)
+    return layout_boxes(table.layout, state, sim_time_s)
+
+
+def layout_boxes(layout: TrafficLayout, state: TrafficState, sim_time_s: float | np.ndarray) -> Boxes:
+    """``agent_boxes`` of every row of ``layout``; ``sim_time_s`` a number or (A,) each row's world's time."""
+    xy, path_yaw = layout.paths.pose_at(layout.path_index, state.s_m, state.d_m)
+    lateral_mps = _lane_change_rate(layout, state.lane_change_start_s, sim_time_s)
     heading = np.stack([np.cos(path_yaw), np.sin(path_yaw)], axis=1)
     normal = np.stack([-heading[:, 1], heading[:, 0]], axis=1)
     return Boxes(
         xy_m=xy,
         yaw_rad=path_yaw + np.arctan2(lateral_mps, np.maximum(state.speed_mps, 1.0)),
-        extent_m=table.extent_m,
+        extent_m=layout.extent_m,
         velocity_mps=state.speed_mps[:, None] * heading + lateral_mps[:, None] * normal,
     )
 
 
-def _lane_change_offset(table: AgentTable, start_s: np.ndarray, sim_time_s: float) -> np.ndarray:
+def _lane_change_offset(layout: TrafficLayout, start_s: np.ndarray, sim_time_s: float | np.ndarray) -> np.ndarray:
     """(N,) lateral offsets (m) along a smoothstep from 0 to ``offset_m`` over each lane change's duration."""
     if np.isnan(start_s).all():  # no lane change has started (most steps): what the formula gives, in 2 calls
         return np.zeros(len(start_s))
-    u = np.clip((sim_time_s - start_s) / table.change_duration_s, 0.0, 1.0)
-    return np.where(np.isnan(start_s), 0.0, table.change_offset_m * u * u * (3.0 - 2.0 * u))
+    u = np.clip((sim_time_s - start_s) / layout.change_duration_s, 0.0, 1.0)
+    return np.where(np.isnan(start_s), 0.0, layout.change_offset_m * u * u * (3.0 - 2.0 * u))
 
 
-def _lane_change_rate(table: AgentTable, start_s: np.ndarray, sim_time_s: float) -> np.ndarray:
+def _lane_change_rate(layout: TrafficLayout, start_s: np.ndarray, sim_time_s: float | np.ndarray) -> np.ndarray:
     """(N,) d(offset)/dt of the smoothstep lane changes, m/s."""
     if np.isnan(start_s).all():
         return np.zeros(len(start_s))
-    u = (sim_time_s - start_s) / table.change_duration_s
-    rate = 6.0 * u * (1.0 - u) * table.change_offset_m / table.change_duration_s
+    u = (sim_time_s - start_s) / layout.change_duration_s
+    rate = 6.0 * u * (1.0 - u) * layout.change_offset_m / layout.change_duration_s
     return np.where(np.isnan(start_s) | (u < 0.0) | (u > 1.0), 0.0, rate)
 
 
-def _leaders(table: AgentTable, state: TrafficState, everyone: Boxes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per agent: bumper-to-bumper gap (m, inf if none) to the nearest vehicle ahead in its lane within
-    LEADER_SEARCH_RADIUS_M (agents and the ego, never itself), that vehicle's speed along the agent's path,
-    and the ego's arc length on the agent's path."""
-    n = len(table.path_index)
-    along_all, across_all = table.paths.project(everyone.xy_m)  # (P, N + 1): each distinct path, every box
-    yaw_all = table.paths.yaw_at(table.box_path, along_all.ravel()).reshape(along_all.shape)
-    along, across, path_yaw = (a[table.path_index] for a in (along_all, across_all, yaw_all))  # (N, N + 1)
-    half_along, half_across = box_half_extents(everyone.yaw_rad[None, :] - path_yaw, everyone.extent_m[None, :, :])
-    distance = np.linalg.norm(everyone.xy_m[None, :, :] - everyone.xy_m[:n, None, :], axis=-1)
+def _leaders(layout: TrafficLayout, state: TrafficState, everyone: Boxes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row: bumper-to-bumper gap (m, inf if none) to the nearest vehicle ahead in its lane within
+    LEADER_SEARCH_RADIUS_M (agents and the ego of its world, never itself), that vehicle's speed along the row's
+    path, and the ego's arc length on the row's path."""
+    rows, box = len(layout.row_slot), layout.box
+    along_q, across_q = layout.paths.project_pairs(layout.query_path, everyone.xy_m[layout.query_box])
+    yaw_q = layout.paths.yaw_at(layout.query_path, along_q)
+    along, across, path_yaw = (a[layout.pair_query] for a in (along_q, across_q, yaw_q))  # (A, W)
+    half_along, half_across = box_half_extents(everyone.yaw_rad[box] - path_yaw, everyone.extent_m[box])
+    distance = np.linalg.norm(everyone.xy_m[box] - everyone.xy_m[:rows, None, :], axis=-1)
     s = state.s_m[:, None]
-    ahead = (distance < LEADER_SEARCH_RADIUS_M) & table.others & (along > s)
-    ahead &= np.abs(across - state.d_m[:, None]) < (table.half_width_m[:, None] + half_across + LANE_MATCH_MARGIN_M)
-    gaps = np.where(ahead, along - s - table.half_length_m[:, None] - half_along, np.inf)
+    ahead = (distance < LEADER_SEARCH_RADIUS_M) & layout.valid & (along > s)
+    ahead &= np.abs(across - state.d_m[:, None]) < (layout.half_width_m[:, None] + half_across + LANE_MATCH_MARGIN_M)
+    gaps = np.where(ahead, along - s - layout.half_length_m[:, None] - half_along, np.inf)
     leader = np.argmin(gaps, axis=1)  # a row with no one ahead is all inf: its gap is inf
-    gap, yaw = gaps.ravel()[table.row_start + leader], path_yaw.ravel()[table.row_start + leader]
-    velocity = everyone.velocity_mps[leader]
+    flat = np.arange(rows) * box.shape[1] + leader
+    gap, yaw = gaps.ravel()[flat], path_yaw.ravel()[flat]
+    velocity = everyone.velocity_mps[box.ravel()[flat]]
     speed_along = velocity[:, 0] * np.cos(yaw) + velocity[:, 1] * np.sin(yaw)
-    return gap, np.where(gap < np.inf, speed_along, 0.0), along[:, n]
+    return gap, np.where(gap < np.inf, speed_along, 0.0), along[:, layout.capacity]
 
 
 def step_traffic(
@@ -214,23 +332,37 @@ def step_traffic(
     """Advance every agent by ``dt_s``: scripted events, IDM against the leader (agents and ego), integration.
     ``boxes``: ``agent_boxes(table, state, sim_time_s)`` when the caller has them already (the world keeps them).
 
-    All agents at once in numpy: each distinct path projects every box once, the rest are (N, N + 1) arrays.
+    The scenario as a one-world layout: ``step_layout`` is the one implementation, for a pool of worlds too.
     """
     if not table.specs:
         return state
-    drivers = table.drivers
     boxes = boxes if boxes is not None else agent_boxes(table, state, sim_time_s)
+    return step_layout(table.layout, state, boxes, ego, sim_time_s, dt_s)
+
+
+def step_layout(
+    layout: TrafficLayout,
+    state: TrafficState,
+    boxes: Boxes,
+    egos: Boxes,
+    sim_time_s: float | np.ndarray,
+    dt_s: float,
+) -> TrafficState:
+    """``step_traffic`` of every row of ``layout``: ``boxes`` the rows' boxes now, ``egos`` one box per slot,
+    ``sim_time_s`` a number or (A,) each row's world's time. All rows at once in numpy: each world's distinct
+    paths project each of its boxes once, the rest are (A,) and (A, W) arrays."""
+    drivers = layout.drivers
     everyone = Boxes(
         *(
             np.concatenate([a, b])
             for a, b in zip(
                 (boxes.xy_m, boxes.yaw_rad, boxes.extent_m, boxes.velocity_mps),
-                (ego.xy_m, ego.yaw_rad, ego.extent_m, ego.velocity_mps),
+                (egos.xy_m, egos.yaw_rad, egos.extent_m, egos.velocity_mps),
                 strict=True,
             )
         )
     )
-    gap, leader_speed, ego_along = _leaders(table, state, everyone)
+    gap, leader_speed, ego_along = _leaders(layout, state, everyone)
     # A distracted driver starts paying attention when its time to collision drops below its threshold,
     # and acts on the leader only after its reaction time.
     closing = state.speed_mps - leader_speed
@@ -247,12 +379,12 @@ def step_traffic(
     )
     # Hard brake: from its start until hold_s after the car came to a stop.
     stopped = state.stopped_at_s
-    braking = (sim_time_s >= table.brake_at_s) & (np.isnan(stopped) | (sim_time_s < stopped + table.brake_hold_s))
-    accel = np.where(braking, -table.brake_decel_mps2, accel)
+    braking = (sim_time_s >= layout.brake_at_s) & (np.isnan(stopped) | (sim_time_s < stopped + layout.brake_hold_s))
+    accel = np.where(braking, -layout.brake_decel_mps2, accel)
     stopped = np.where(braking & (state.speed_mps <= _EPS) & np.isnan(stopped), sim_time_s, stopped)
     accel = np.minimum(np.maximum(accel, -drivers.max_decel_mps2), drivers.max_accel_mps2)  # np.clip, unwrapped
     lane_change_start = np.where(
-        np.isnan(state.lane_change_start_s) & (state.s_m - ego_along >= table.change_trigger_ahead_m),
+        np.isnan(state.lane_change_start_s) & (state.s_m - ego_along >= layout.change_trigger_ahead_m),
         sim_time_s,
         state.lane_change_start_s,
     )
@@ -261,7 +393,7 @@ def step_traffic(
         state,
         s_m=state.s_m + 0.5 * (state.speed_mps + speed) * dt_s,
         speed_mps=speed,
-        d_m=_lane_change_offset(table, lane_change_start, sim_time_s + dt_s),
+        d_m=_lane_change_offset(layout, lane_change_start, sim_time_s + dt_s),
         lane_change_start_s=lane_change_start,
         noticed_at_s=noticed,
         stopped_at_s=stopped,
