@@ -24,6 +24,8 @@ from bcssn_sim.cli import (
     replan,
     replay,
     report,
+    scenario,
+    scenarios,
     secure_setup,
     serve,
     train,
@@ -50,6 +52,8 @@ COMMANDS: dict[str, ModuleType] = {
     "protocol": protocol,
     "csharp-client": csharp_client,
     "wirelog": wirelog,
+    "scenario": scenario,
+    "scenarios": scenarios,
 }
 
 

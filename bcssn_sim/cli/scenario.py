@@ -1,0 +1,95 @@
+"""``bcssn-sim scenario``: check scenario files, show what a seed draws of one, picture its start, export the
+format's JSON Schema (docs/scenarios.md)."""
+
+import argparse
+import sys
+from pathlib import Path
+
+from bcssn_sim.cli.arguments import non_negative_int
+
+HELP = "validate scenario files, show or render a seed's episode, export the scenario JSON Schema"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="scenario_command", required=True)
+    validate = sub.add_parser("validate", help="check files against the schema and the town; exit 2 if any is off")
+    validate.add_argument("files", nargs="+", type=Path, metavar="FILE")
+    validate.set_defaults(run=_validate)
+    show = sub.add_parser("show", help="the episode a seed draws of a scenario, as JSON")
+    render = sub.add_parser("render", help="a bird's-eye PNG of the episode's start: lanes, ego, agents")
+    for command in (show, render):
+        command.add_argument("scenario", metavar="FILE|NAME", help="a scenario file, or a built-in's name")
+        command.add_argument("--seed", type=non_negative_int, default=0, metavar="S")
+    render.add_argument("--out", type=Path, required=True, metavar="PNG")
+    show.set_defaults(run=_show)
+    render.set_defaults(run=_render)
+    schema = sub.add_parser("schema", help="print the scenario files' JSON Schema, or write it with --out")
+    schema.add_argument("--out", type=Path, help="write here (the committed copy is unity_protocol/schema/...)")
+    schema.set_defaults(run=_schema)
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from world.scenario_loading import ScenarioFileError, load_scenario
+
+    invalid = 0
+    for path in args.files:
+        try:
+            scenario = load_scenario(path)
+        except ScenarioFileError as exc:
+            print(exc, file=sys.stderr)
+            invalid += 1
+            continue
+        print(f"{path}: ok ({scenario.name})")
+    return 2 if invalid else 0
+
+
+def _sampled(text: str, seed: int):  # -> SampledEpisode; world's imports wait for the command to run
+    from world.scenario_loading import load_scenario
+    from world.scenario_sampling import sample
+    from world.scenarios import builtin_catalogue
+
+    path = Path(text)
+    scenario = load_scenario(path) if path.is_file() else builtin_catalogue().entry(text).scenario
+    return sample(scenario, seed)
+
+
+def _show(args: argparse.Namespace) -> int:
+    from world.scenario_loading import ScenarioFileError
+    from world.scenario_sampling import ScenarioError
+
+    try:
+        episode = _sampled(args.scenario, args.seed)
+    except (ScenarioFileError, ScenarioError, ValueError) as exc:
+        print(f"bcssn-sim scenario show: {exc}", file=sys.stderr)
+        return 2
+    print(episode.model_dump_json(indent=2))
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    from world.scenario_loading import ScenarioFileError
+    from world.scenario_render import write_png
+    from world.scenario_sampling import ScenarioError
+    from world.scenarios import to_scenario
+
+    try:
+        episode = _sampled(args.scenario, args.seed)
+    except (ScenarioFileError, ScenarioError, ValueError) as exc:
+        print(f"bcssn-sim scenario render: {exc}", file=sys.stderr)
+        return 2
+    try:
+        print(write_png(to_scenario(episode), args.out))
+    except OSError as exc:
+        print(f"bcssn-sim scenario render: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _schema(args: argparse.Namespace) -> int:
+    from world.scenario_format import schema_text, write_schema
+
+    if args.out:
+        print(write_schema(args.out))
+    else:
+        print(schema_text(), end="")
+    return 0
