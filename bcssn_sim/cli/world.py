@@ -12,6 +12,7 @@ from bcssn_sim.cli.arguments import (
     add_connect_argument,
     add_mock_world_arguments,
     add_zenoh_config_argument,
+    existing_file,
     non_negative_int,
     positive_int,
     world_count,
@@ -31,6 +32,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default="all",
         metavar="NAME|all",
         help="one scenario of the suite, or all of them in turn (default all)",
+    )
+    parser.add_argument(
+        "--scenario-file",
+        action="append",
+        type=existing_file,
+        default=[],
+        metavar="FILE",
+        help="a scenario file (repeatable): the suite is --suite's scenarios, then these files (docs/scenarios.md)",
+    )
+    parser.add_argument(
+        "--suite", type=existing_file, default=None, metavar="FILE", help="a suite file: scenarios with weights"
     )
     parser.add_argument("--episodes", type=positive_int, default=10, metavar="N")
     parser.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="episode i uses seed S + i")
@@ -110,12 +122,16 @@ def run(args: argparse.Namespace) -> int:
     from world.camera import CameraConfig
     from world.ego import EGO_MODELS
     from world.recording import EpisodeRecorder
-    from world.scenarios import SCENARIOS
+    from world.scenarios import run_catalogue, use_catalogue
     from world.sim import MockWorld
 
-    if args.scenario != "all" and args.scenario not in SCENARIOS:
-        print(f"unknown scenario {args.scenario!r}; known: all, {', '.join(SCENARIOS)}", file=sys.stderr)
+    try:  # the catalogue that make_scenario and episode_spec read in this process
+        catalogue = run_catalogue(args.scenario_file, args.suite)
+        catalogue.episode_spec(args.scenario, args.seed, 0)
+    except ValueError as exc:  # an unknown scenario, or a scenario file's problems
+        print(f"bcssn-sim world: {exc}", file=sys.stderr)
         return 2
+    use_catalogue(catalogue)
     if args.record is not None and args.worlds != 1:
         print("--record writes one zarr from one world: use --worlds 1", file=sys.stderr)
         return 2

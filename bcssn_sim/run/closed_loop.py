@@ -59,7 +59,13 @@ def world_command(config: RunConfig, endpoint: str, worlds: int, process_index: 
     ]
     if config.record_zarr:
         command += ["--record", str(config.record_zarr)]
-    return cli_command(*command, *_zenoh_config(config))
+    return cli_command(*command, *scenario_arguments(config), *_zenoh_config(config))
+
+
+def scenario_arguments(config: RunConfig) -> list[str]:
+    """The run's scenario files, for a world process to build the same catalogue."""
+    files = [part for path in config.scenario_file for part in ("--scenario-file", str(path))]
+    return files + ([] if config.suite is None else ["--suite", str(config.suite)])
 
 
 def _zenoh_config(config: RunConfig) -> list[str]:
@@ -67,10 +73,10 @@ def _zenoh_config(config: RunConfig) -> list[str]:
 
 
 def episode_target(config: RunConfig, default_episodes: int) -> EpisodeTarget:
-    """The run's target; an unknown scenario fails here, not in every world."""
-    from world.scenarios import episode_spec  # the suite (and numpy) once a run starts, not for --help
+    """The run's target; an unknown scenario or a bad scenario file fails here, not in every world."""
+    from world.scenarios import run_catalogue  # the suite (and numpy) once a run starts, not for --help
 
-    episode_spec(config.scenario, config.seed, 0)
+    run_catalogue(config.scenario_file, config.suite).episode_spec(config.scenario, config.seed, 0)
     if config.miles is not None:
         return EpisodeTarget(miles=config.miles)
     return EpisodeTarget(episodes=config.episodes or default_episodes)

@@ -43,6 +43,18 @@ class RunConfig(BaseModel):
     )
     seed: int = Field(0, ge=0, description="episode i uses seed SEED+i")
     scenario: str = Field("all", description="one scenario of the suite, or all (cycled)")
+    scenario_file: list[FilePath] = Field(
+        default_factory=list,
+        description="a scenario file (repeatable, docs/scenarios.md): the run's suite is --suite's scenarios, then "
+        "these files, instead of the built-ins; --scenario NAME runs one of them (or a built-in)",
+        json_schema_extra={"metavar": "FILE"},
+    )
+    suite: FilePath | None = Field(
+        None,
+        description="a suite file: scenario files or names, each with a weight (episodes per cycle), as the run's "
+        "suite",
+        json_schema_extra={"metavar": "FILE"},
+    )
     ego_model: Literal["kinematic", "dynamic"] = Field(
         "dynamic",
         description="how the mock world moves the ego: kinematic follows the planned trajectory, dynamic applies "
@@ -91,6 +103,11 @@ class RunConfig(BaseModel):
             raise ValueError("give --episodes or --miles, not both")
         if self.record_zarr is not None and self.worlds not in (None, 1):
             raise ValueError("--record-zarr writes one zarr from one world: use --worlds 1")
+        if (self.scenario_file or self.suite) and (self.resume or self.replay or self.from_log):
+            raise ValueError(
+                "--scenario-file and --suite run scenario files: not with --replay or --from-log, and not with "
+                "--resume (a result does not record the files it ran)"
+            )
         if self.resume is not None and self.json_path not in (None, self.resume):
             raise ValueError("--resume writes the result it goes on from: leave out --json, or give it the same path")
         return self
