@@ -66,6 +66,23 @@ def classify_collision(ego_corners: np.ndarray, other_corners: np.ndarray) -> Co
     return sides[int(np.argmax(lengths))][0]
 
 
+def near_ego(
+    ego_xy_m: np.ndarray, ego_extent_m: np.ndarray, agents_xy_m: np.ndarray, agents_extent_m: np.ndarray
+) -> np.ndarray:
+    """(N,) whether each agent's centre is within reach of the ego's (the sum of the boxes' half diagonals): the
+    only boxes that can overlap it. ``ego_xy_m`` (2,) one ego, or (N, 2) each agent's own world's ego."""
+    reach = 0.5 * (np.hypot(*ego_extent_m) + np.hypot(agents_extent_m[:, 0], agents_extent_m[:, 1]))
+    return np.asarray(np.linalg.norm(agents_xy_m - ego_xy_m, axis=1) < reach)
+
+
+def collision_with(
+    ego_corners: np.ndarray, agent_xy_m: np.ndarray, agent_yaw_rad: float, agent_extent_m: np.ndarray
+) -> CollisionType | None:
+    """The type of the ego's collision with one agent's box, None if they do not overlap."""
+    other = box_corners(agent_xy_m, agent_yaw_rad, agent_extent_m)
+    return classify_collision(ego_corners, other) if boxes_overlap(ego_corners, other) else None
+
+
 def detect_collisions(
     ego_xy_m: np.ndarray,
     ego_yaw_rad: float,
@@ -79,12 +96,10 @@ def detect_collisions(
     (a world that counts each agent once skips those it has counted: boxes pass through each other, and
     would be tested and classified again at every step of the overlap)."""
     ego = box_corners(ego_xy_m, ego_yaw_rad, ego_extent_m)
-    reach = 0.5 * (np.hypot(*ego_extent_m) + np.hypot(agents_extent_m[:, 0], agents_extent_m[:, 1]))
-    near = np.linalg.norm(agents_xy_m - ego_xy_m, axis=1) < reach
-    near = np.flatnonzero(near if skip is None else near & ~skip)
+    near = near_ego(ego_xy_m, ego_extent_m, agents_xy_m, agents_extent_m)
     hits = []
-    for i in near:
-        other = box_corners(agents_xy_m[i], agents_yaw_rad[i], agents_extent_m[i])
-        if boxes_overlap(ego, other):
-            hits.append((int(i), classify_collision(ego, other)))
+    for i in np.flatnonzero(near if skip is None else near & ~skip):
+        kind = collision_with(ego, agents_xy_m[i], agents_yaw_rad[i], agents_extent_m[i])
+        if kind is not None:
+            hits.append((int(i), kind))
     return hits

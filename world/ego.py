@@ -68,7 +68,7 @@ class EgoArrays:
     def take(self, index: np.ndarray) -> "EgoArrays":
         return EgoArrays(*(getattr(self, f.name)[index] for f in fields(self)))
 
-    def put(self, index: np.ndarray | int, other: "EgoArrays") -> None:
+    def put(self, index: np.ndarray, other: "EgoArrays") -> None:
         """Write ``other``'s egos at ``index`` (in place)."""
         for f in fields(self):
             getattr(self, f.name)[index] = getattr(other, f.name)

@@ -23,11 +23,11 @@ from world.scenarios import Scenario, make_scenario, town
 from world.traffic import Boxes, TrafficState, agent_boxes, initial_state, step_traffic
 
 DT_S = 0.1
-_CAMERA_NOISE_STREAM = 0xCA3  # the camera's noise draws from its own stream of the episode's seed
+CAMERA_NOISE_STREAM = 0xCA3  # the camera's noise draws from its own stream of the episode's seed
 
 
 @lru_cache(maxsize=16)
-def _route_map_message(route: tuple[str, ...]) -> MapMessage:
+def route_map_message(route: tuple[str, ...]) -> MapMessage:
     """The town's map message for a route, built once (20 ms of pydantic for the 18 lanes, per episode of
     every world otherwise), with its content digest so that a server can be sent a reference to it instead;
     each episode copies it with its own ids."""
@@ -36,7 +36,7 @@ def _route_map_message(route: tuple[str, ...]) -> MapMessage:
 
 
 @lru_cache(maxsize=16)
-def _route_road_map(route: tuple[str, ...]) -> RoadMap:
+def route_road_map(route: tuple[str, ...]) -> RoadMap:
     """The town's map for a route, one object per route (the driving metrics keep their lane geometry per map)."""
     return town().road_map(route)
 
@@ -71,7 +71,7 @@ class MockWorld:
         self.agents_track_id = np.array([s.track_id for s in specs], dtype=np.int64)
         self.agents_class.flags.writeable = self.agents_track_id.flags.writeable = False  # every scene shares them
         self.boxes = agent_boxes(self.scenario.agent_table, self.traffic, self.sim_time_s)
-        self.camera_rng = np.random.default_rng([seed, _CAMERA_NOISE_STREAM])
+        self.camera_rng = np.random.default_rng([seed, CAMERA_NOISE_STREAM])
         self.ego_path_xy_m: list[np.ndarray] = [position_m(self.ego)]
         self.collided: dict[int, CollisionType] = {}
         self.counted = np.zeros(len(specs), dtype=bool)  # per agent: in ``collided`` already
@@ -93,11 +93,11 @@ class MockWorld:
 
     @property
     def road_map(self) -> RoadMap:
-        return _route_road_map(self._require_scenario().route)
+        return route_road_map(self._require_scenario().route)
 
     def map_message(self, world_id: str) -> MapMessage:
         scenario = self._require_scenario()
-        return _route_map_message(scenario.route).model_copy(
+        return route_map_message(scenario.route).model_copy(
             update={
                 "world_id": world_id,
                 "episode_id": self.episode_id,
