@@ -223,6 +223,12 @@ def test_a_variable_may_read_only_those_before_it(tmp_path):
         load_scenario(write(tmp_path, text))
 
 
+def test_the_documented_example_is_a_valid_file(tmp_path):
+    page = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text()
+    example = page.split("```yaml\n", 1)[1].split("```", 1)[0]
+    assert load_scenario(write(tmp_path, example)).name == "slow_lead"
+
+
 def test_a_json_file_is_read_too(tmp_path, capsys):
     data = yaml.safe_load(SLOW_LEAD)
     path = write(tmp_path, json.dumps(data, indent=1), "slow_lead.json")
