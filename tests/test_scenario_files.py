@@ -332,3 +332,18 @@ def test_a_file_written_from_the_schema_runs_in_eval(tmp_path, planner):
     front = sum(e["collisions"].get("front", 0) for e in result["episodes"])
     # the expert keeps behind the slow car; constant velocity drives into it: the file's agents are in the world
     assert front == (0 if planner == "expert" else 2)
+
+
+@pytest.mark.parametrize("command", ["eval", "world"])
+def test_a_run_with_an_invalid_file_stops_before_it_starts(tmp_path, command):
+    bad = write(tmp_path, SLOW_LEAD.replace("column: E2", "column: E7"))
+    done = subprocess.run(
+        [sys.executable, "-m", "bcssn_sim.cli", command, "--scenario-file", str(bad), "--episodes", "1"]
+        + (["--planner", "expert", "--no-record"] if command == "eval" else ["--retry-deadline", "1"]),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert done.returncode == 2, done.stderr
+    assert f"{bad}:16: agents.1.column: unknown column 'E7'" in done.stderr
