@@ -6,6 +6,12 @@ bit-identical), else the bench exits 1.
 
 ``--baseline-tree DIR`` (a checkout of an earlier commit): rounds alternate between DIR's code and this tree's,
 each round in a fresh process, so both see the same machine load; the ratio of the medians is printed.
+``--pool K [K ...]``: this tree's rounds run the same episodes through a ``world.pool.WorldPool`` of K slots
+instead (episodes take slots as they free, as a world process would; every slot steps in one ``apply``), each K
+in the same round as the baseline; the digest hashes each episode's observations and metrics in episode order, so
+it is the single world's digest whatever K (and the baseline tree's, which has no pool). Also printed per K:
+``arrays``, the CPU per world step of ``observation_arrays`` + ``apply`` (what a batched wire message would cost
+the world besides its encoding).
 ``--instructions``: also count, under valgrind's callgrind, the instructions per step of each tree (the
 episodes' whole loop, planner and resets included, less a run of no episodes): a figure the machine's load
 does not move, for machines without performance counters.
@@ -23,9 +29,18 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from model.evaluation.episodes import EpisodeMetrics
+    from model.scene import RoadMap
 
 # The episode's outcome, in fields every tree's EpisodeMetrics has (later trees add fields, e.g. braked_steps).
 _OUTCOME = {"scenario", "seed", "episode_id", "steps", "miles", "collisions"}
+
+
+def _outcome(metrics: "EpisodeMetrics") -> bytes:
+    return json.dumps(metrics.model_dump(include=_OUTCOME), sort_keys=True).encode()
 
 
 def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[float, float, str]:
@@ -57,19 +72,80 @@ def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[flo
             spent += applied
             applying += applied
             steps += 1
-        digest.update(json.dumps(world.episode_metrics.model_dump(include=_OUTCOME), sort_keys=True).encode())
+        digest.update(_outcome(world.episode_metrics))
     return 1000.0 * spent / max(steps, 1), 1000.0 * applying / max(steps, 1), digest.hexdigest()
 
 
-def one_round(tree: Path | None, episodes: int, planner: str) -> tuple[float, float, str]:
+def measure_pool(episodes: int, planner_name: str, size: int) -> tuple[float, float, float, str]:
+    """``measure`` through a pool of ``size`` slots: CPU ms per world step of (observation, encode, apply), of
+    ``apply`` alone, and of ``observation_arrays`` + ``apply``; the digest is ``measure``'s (each episode's
+    observations and metrics, in episode order)."""
+    from bridge.convert import road_map_from_message
+    from model.planners.registry import make_planner
+    from unity_protocol.codec import encode
+    from world.loop import plan_action
+    from world.pool import WorldPool
+    from world.scenarios import episode_spec
+
+    pool, planner = WorldPool(size), make_planner(planner_name)
+    spent = applying = arrays = 0.0
+    steps, upcoming, flushed = 0, iter(range(episodes)), 0
+    running: dict[int, tuple[int, RoadMap]] = {}  # slot -> (episode, road map)
+    wires: dict[int, list[bytes]] = {}  # episode -> its encoded observations and, once ended, its metrics
+    finished: set[int] = set()
+    digest = hashlib.sha256()
+
+    def start(slot: int) -> None:
+        episode = next(upcoming, None)
+        if episode is None:
+            pool.release(slot)
+            return
+        pool.reset(slot, *episode_spec("all", 0, episode), episode)
+        running[slot], wires[episode] = (episode, road_map_from_message(pool.map_message(slot, "bench"))), []
+
+    for slot in range(size):
+        start(slot)
+    while running:
+        actions = {}
+        started = time.process_time()
+        observations = {slot: pool.observation(slot, "bench") for slot in running}
+        encoded = {slot: encode(observation) for slot, observation in observations.items()}
+        spent += time.process_time() - started
+        for slot, wire in encoded.items():
+            wires[running[slot][0]].append(wire)
+            actions[slot] = plan_action(planner, observations[slot], running[slot][1])
+        started = time.process_time()
+        pool.observation_arrays(list(actions))
+        arrays += time.process_time() - started
+        started = time.process_time()
+        pool.apply(actions)
+        applied = time.process_time() - started
+        spent, applying, arrays, steps = spent + applied, applying + applied, arrays + applied, steps + len(actions)
+        for slot in [slot for slot in actions if pool.done(slot)]:
+            episode = running.pop(slot)[0]
+            wires[episode].append(_outcome(pool.episode_metrics(slot)))
+            finished.add(episode)
+            start(slot)
+        while flushed in finished:  # episodes end out of order: hash them in episode order
+            for wire in wires.pop(flushed):
+                digest.update(wire)
+            flushed += 1
+    per_step = 1000.0 / max(steps, 1)
+    return spent * per_step, applying * per_step, arrays * per_step, digest.hexdigest()
+
+
+def one_round(tree: Path | None, episodes: int, planner: str, pool: int = 0) -> tuple[float, float, float, str]:
+    """(step ms, apply ms, arrays ms (NaN without a pool), digest) of a fresh process on ``tree``'s code."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     if tree is not None:
         env["PYTHONPATH"] = str(tree)
     code = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import bench_world_step as b; "
-    code += f"print(*b.measure({episodes}, {planner!r}))"
+    call = f"b.measure_pool({episodes}, {planner!r}, {pool})" if pool else f"b.measure({episodes}, {planner!r})"
+    code += f"print(*{call})"
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tree or Path.cwd(), check=True, capture_output=True)
-    ms, apply_ms, digest = out.stdout.decode().split()[-3:]
-    return float(ms), float(apply_ms), digest
+    fields = out.stdout.decode().split()
+    ms, apply_ms, digest = float(fields[-4 if pool else -3]), float(fields[-3 if pool else -2]), fields[-1]
+    return ms, apply_ms, float(fields[-2]) if pool else float("nan"), digest
 
 
 def instructions_per_step(tree: Path | None, episodes: int, planner: str) -> float:
@@ -101,37 +177,42 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--planner", default="constant-velocity", help="the in-process planner (not timed)")
     parser.add_argument("--baseline-tree", type=Path)
+    parser.add_argument("--pool", type=int, nargs="+", default=[], metavar="K", help="this tree through pools of K")
     parser.add_argument("--instructions", action="store_true", help="also count instructions per step (valgrind)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
-    rounds: dict[str, list[tuple[float, float, str]]] = {"now": [], "baseline": []}
+    runs = {"now": 0} if not args.pool else {f"pool {size}": size for size in args.pool}
+    rounds: dict[str, list[tuple[float, float, float, str]]] = {name: [] for name in ["baseline", *runs]}
     for _ in range(args.rounds):
         if args.baseline_tree:
             rounds["baseline"].append(one_round(args.baseline_tree, args.episodes, args.planner))
-        rounds["now"].append(one_round(None, args.episodes, args.planner))
-    identical = len({digest for runs in rounds.values() for _, _, digest in runs}) == 1
+        for name, size in runs.items():
+            rounds[name].append(one_round(None, args.episodes, args.planner, size))
+    digests = {digest for runs_of in rounds.values() for *_, digest in runs_of}
+    identical = len(digests) == 1
     report: dict[str, object] = {"benchmark": "world_step", "episodes": args.episodes, "planner": args.planner}
-    for part, column in (("step", 0), ("apply", 1)):
-        now = [run[column] for run in rounds["now"]]
-        report[f"{part}_ms"] = now
-        print(f"{part:5s} now:      median {statistics.median(now):.3f} ms CPU {[round(x, 3) for x in now]}")
-        if args.baseline_tree:
-            before = [run[column] for run in rounds["baseline"]]
-            ratio = statistics.median(before) / statistics.median(now)
-            paired = statistics.median(b / n for b, n in zip(before, now, strict=True))
-            report |= {f"baseline_{part}_ms": before, f"{part}_speedup": ratio, f"{part}_speedup_paired": paired}
-            print(
-                f"{part:5s} baseline: median {statistics.median(before):.3f} ms {[round(x, 3) for x in before]}; "
-                f"{ratio:.2f}x (median of the rounds' own ratios {paired:.2f}x)"
-            )
+    report["digest"] = sorted(digests)
+    for name in runs:
+        for part, column in (("step", 0), ("apply", 1), ("arrays", 2)) if args.pool else (("step", 0), ("apply", 1)):
+            now: list[float] = [float(run[column]) for run in rounds[name]]
+            key = f"{name.replace(' ', '_')}_{part}"
+            report[f"{key}_ms"] = now
+            line = f"{name:8s} {part:6s}: median {statistics.median(now):.4f} ms CPU per world step"
+            if args.baseline_tree and part != "arrays":  # arrays: the baseline has no such path
+                before = [float(run[column]) for run in rounds["baseline"]]
+                ratio = statistics.median(before) / statistics.median(now)
+                report |= {f"baseline_{part}_ms": before, f"{key}_speedup": ratio}
+                line += f"; baseline {statistics.median(before):.4f} ms: {ratio:.2f}x"
+            print(line)
+    print(f"digest: {' / '.join(sorted(digests))}")
     report["outcomes_identical"] = identical
     if args.instructions:
         trees = {"now": None} | ({"baseline": args.baseline_tree} if args.baseline_tree else {})
         counted = {name: instructions_per_step(tree, args.episodes, args.planner) for name, tree in trees.items()}
         report["instructions_per_step"] = counted
         line = ", ".join(f"{name} {count:,.0f}" for name, count in counted.items())
-        ratio = f"; {counted['baseline'] / counted['now']:.2f}x" if "baseline" in counted else ""
-        print(f"instructions per step (callgrind, the whole loop): {line}{ratio}")
+        versus = f"; {counted['baseline'] / counted['now']:.2f}x" if "baseline" in counted else ""
+        print(f"instructions per step (callgrind, the whole loop): {line}{versus}")
     if args.json:
         from model.files import atomic_write
 

@@ -213,7 +213,16 @@ class TrafficLayout:
         self.query_box = np.zeros(0, dtype=np.int64) if queries is None else queries.reshape(-1).copy()
         self.query_path = np.zeros(slots * path_capacity * width, dtype=np.int64)  # into ``paths``
         self.pair_query = np.zeros((rows, width), dtype=np.int64)  # (A, W) index into the queries
+        self._valid_pairs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._refresh_pairs(np.arange(rows))
+
+    def valid_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Row, column and box (index into ``everyone``) of every true entry of ``valid``, row-major: the pairs
+        the leader search looks at (found again only after a ``write`` or ``clear``)."""
+        if self._valid_pairs is None:
+            row, column = np.nonzero(self.valid)
+            self._valid_pairs = (row, column, self.box[row, column])
+        return self._valid_pairs
 
     def write(self, slot: int, table: AgentTable, path_numbers: np.ndarray) -> None:
         """World ``slot`` holds ``table``'s agents from now on; ``path_numbers`` (P,) are its distinct paths'
@@ -256,6 +265,7 @@ class TrafficLayout:
         return np.arange(slot * self.capacity, (slot + 1) * self.capacity)
 
     def _refresh_pairs(self, rows: np.ndarray) -> None:
+        self._valid_pairs = None
         width = self.capacity + 1
         base = (self.row_slot[rows] * self.path_capacity + self.local_path[rows]) * width
         self.pair_query[rows] = base[:, None] + np.arange(width)
@@ -302,23 +312,41 @@ def _lane_change_rate(layout: TrafficLayout, start_s: np.ndarray, sim_time_s: fl
 def _leaders(layout: TrafficLayout, state: TrafficState, everyone: Boxes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per row: bumper-to-bumper gap (m, inf if none) to the nearest vehicle ahead in its lane within
     LEADER_SEARCH_RADIUS_M (agents and the ego of its world, never itself), that vehicle's speed along the row's
-    path, and the ego's arc length on the row's path."""
+    path, and the ego's arc length on the row's path (NaN where no lane change waits for it).
+
+    Only the (path, box) pairs that can matter are projected: a box within the radius of an agent on the path,
+    and the ego on the path of an agent whose lane change waits for it (the projection is most of the cost)."""
     rows, box = len(layout.row_slot), layout.box
-    along_q, across_q = layout.paths.project_pairs(layout.query_path, everyone.xy_m[layout.query_box])
-    yaw_q = layout.paths.yaw_at(layout.query_path, along_q)
-    along, across, path_yaw = (a[layout.pair_query] for a in (along_q, across_q, yaw_q))  # (A, W)
-    half_along, half_across = box_half_extents(everyone.yaw_rad[box] - path_yaw, everyone.extent_m[box])
-    distance = np.linalg.norm(everyone.xy_m[box] - everyone.xy_m[:rows, None, :], axis=-1)
-    s = state.s_m[:, None]
-    ahead = (distance < LEADER_SEARCH_RADIUS_M) & layout.valid & (along > s)
-    ahead &= np.abs(across - state.d_m[:, None]) < (layout.half_width_m[:, None] + half_across + LANE_MATCH_MARGIN_M)
-    gaps = np.where(ahead, along - s - layout.half_length_m[:, None] - half_along, np.inf)
+    row, column, other = layout.valid_pairs()
+    x, y = everyone.xy_m[:, 0], everyone.xy_m[:, 1]
+    dx, dy = x[other] - x[row], y[other] - y[row]
+    near = np.sqrt(dx * dx + dy * dy) < LEADER_SEARCH_RADIUS_M  # np.linalg.norm's sum of squares, to the bit
+    row, column, other = row[near], column[near], other[near]
+    pair = layout.pair_query[row, column]
+    waiting = np.isnan(state.lane_change_start_s) & np.isfinite(layout.change_trigger_ahead_m)
+    ego_query = layout.pair_query[:, layout.capacity]
+    wanted = np.zeros(len(layout.query_path), dtype=bool)
+    wanted[pair] = True
+    wanted[ego_query[waiting]] = True
+    asked = np.flatnonzero(wanted)
+    along_q, across_q, yaw_q = np.full(len(wanted), np.nan), np.full(len(wanted), np.nan), np.full(len(wanted), np.nan)
+    along_q[asked], across_q[asked] = layout.paths.project_pairs(
+        layout.query_path[asked], everyone.xy_m[layout.query_box[asked]]
+    )
+    yaw_q[asked] = layout.paths.yaw_at(layout.query_path[asked], along_q[asked])
+    along, across, path_yaw = along_q[pair], across_q[pair], yaw_q[pair]
+    half_along, half_across = box_half_extents(everyone.yaw_rad[other] - path_yaw, everyone.extent_m[other])
+    s = state.s_m[row]
+    ahead = along > s
+    ahead &= np.abs(across - state.d_m[row]) < (layout.half_width_m[row] + half_across + LANE_MATCH_MARGIN_M)
+    gaps = np.full(box.shape, np.inf)
+    gaps[row[ahead], column[ahead]] = (along - s - layout.half_length_m[row] - half_along)[ahead]
     leader = np.argmin(gaps, axis=1)  # a row with no one ahead is all inf: its gap is inf
     flat = np.arange(rows) * box.shape[1] + leader
-    gap, yaw = gaps.ravel()[flat], path_yaw.ravel()[flat]
+    gap, yaw = gaps.ravel()[flat], yaw_q[layout.pair_query.ravel()[flat]]
     velocity = everyone.velocity_mps[box.ravel()[flat]]
     speed_along = velocity[:, 0] * np.cos(yaw) + velocity[:, 1] * np.sin(yaw)
-    return gap, np.where(gap < np.inf, speed_along, 0.0), along[:, layout.capacity]
+    return gap, np.where(gap < np.inf, speed_along, 0.0), along_q[ego_query]
 
 
 def step_traffic(
