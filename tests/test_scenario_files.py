@@ -347,3 +347,26 @@ def test_a_run_with_an_invalid_file_stops_before_it_starts(tmp_path, command):
     )
     assert done.returncode == 2, done.stderr
     assert f"{bad}:16: agents.1.column: unknown column 'E7'" in done.stderr
+
+
+@pytest.mark.parametrize(
+    ("speed", "message"),
+    [
+        ("1 / (ego_width_m - ego_width_m)", "float division by zero"),
+        ("10" + "0" * 400, "int too large to convert to float"),
+        ("1e400", "a number must be finite"),
+        ("sqrt(-1)", "a number must be finite"),
+        ("min(1)", "not iterable"),
+        ("1" + " + 1" * 300, "at most 500 characters"),
+    ],
+)
+def test_numbers_no_episode_can_have_are_refused(tmp_path, speed, message):
+    with pytest.raises(ScenarioFileError, match=re.escape(message)):
+        load_scenario(write(tmp_path, MINIMAL.format(duration=10, column="E2", speed=speed)))
+
+
+def test_a_stream_is_bounded_by_what_an_observation_holds(tmp_path):
+    stream = "{kind: stream, column: E1, from_s_m: 0, to_s_m: 1e9, gap_m: [0.01, 0.02], speed_mps: 5}"
+    text = MINIMAL.format(duration=10, column="E2", speed=10) + f"agents:\n  - {stream}\n"
+    with pytest.raises(ScenarioFileError, match="agents.0: the stream has more than the 512 agents"):
+        load_scenario(write(tmp_path, text))

@@ -18,9 +18,20 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictFloat, StrictInt, TypeAdapter, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictFloat,
+    StrictInt,
+    StringConstraints,
+    TypeAdapter,
+    model_validator,
+)
 
 FORMAT_VERSION = 1
+MAX_EXPRESSION_CHARS = 500  # an expression is a formula, not a program: this bounds its tree's depth too
 SCHEMA_PATH = Path(__file__).parent.parent / "unity_protocol" / "schema" / "scenario.schema.json"
 # The functions an expression may call; numpy's, so that a file computes what the Python scenarios computed.
 FUNCTIONS: dict[str, Callable[..., Any]] = {
@@ -96,7 +107,9 @@ def _evaluate(node: ast.expr, values: dict[str, float]) -> Any:
         operand = _evaluate(node.operand, values)
         return -operand if isinstance(node.op, ast.USub) else operand
     assert isinstance(node, ast.Call) and isinstance(node.func, ast.Name)  # parse_expression admitted nothing else
-    return FUNCTIONS[node.func.id](*(_evaluate(arg, values) for arg in node.args))
+    arguments = [_evaluate(arg, values) for arg in node.args]
+    with np.errstate(invalid="ignore"):  # sqrt(-1) is nan, which the sampler refuses with the field's name
+        return FUNCTIONS[node.func.id](*arguments)
 
 
 def _valid_expression(text: str) -> str:
@@ -106,6 +119,7 @@ def _valid_expression(text: str) -> str:
 
 Expression = Annotated[
     str,
+    StringConstraints(max_length=MAX_EXPRESSION_CHARS),  # checked before the text is parsed
     AfterValidator(_valid_expression),
     Field(
         description="an expression over named values: numbers, names, + - * /, unary minus, parentheses, "
@@ -247,7 +261,9 @@ class ScenarioFile(_Model):
     """One scenario: a family of episodes, episode = pure function of (file, seed)."""
 
     version: Literal[1] = Field(description="the format's version")
-    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$", description="the scenario's name in runs and results")
+    name: str = Field(
+        pattern=r"^[A-Za-z0-9_.-]+$", max_length=64, description="the scenario's name in runs and results"
+    )
     description: str = ""
     road_network: Literal["town"] = Field("town", description="the built-in town (world/roads.py)")
     variables: dict[str, Number] = Field(default_factory=dict, description="named values, drawn in file order")

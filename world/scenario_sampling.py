@@ -9,6 +9,7 @@ or an expression never. The arithmetic is the same operations, in the same order
 the built-in files replaced, so their episodes are bit-identical.
 """
 
+import math
 from collections.abc import Iterator
 from functools import lru_cache
 from itertools import count
@@ -18,7 +19,7 @@ from pydantic import BaseModel, ConfigDict
 
 from model.driver_model import DriverParams
 from model.polyline import Path, project
-from unity_protocol.messages import Environment, VehicleParams
+from unity_protocol.messages import Environment, Observation, VehicleParams
 from world.roads import (
     LANE_WIDTH_M,
     MAIN_COLUMNS,
@@ -55,6 +56,8 @@ CONSTANTS: dict[str, float] = {
     "pi": float(np.pi),
 }
 EGO_NAMES = ("ego_start_s_m", "ego_speed_mps")
+# An episode's agents travel in every Observation, which holds at most this many.
+MAX_AGENTS: int = next(m.max_length for m in Observation.model_fields["agents"].metadata if hasattr(m, "max_length"))
 Loc = tuple[str | int, ...]
 
 
@@ -131,7 +134,7 @@ class _Sampler:
         speed_mps = self.number(ego.speed_mps, scope, ("ego", "speed_mps"))
         scope = {**scope, EGO_NAMES[0]: start_s_m, EGO_NAMES[1]: speed_mps}
         ids = count(1)
-        agents = [
+        agents: list[SampledVehicle] = [
             vehicle
             for index, agent in enumerate(scenario.agents)
             for vehicle in (
@@ -140,6 +143,8 @@ class _Sampler:
                 else self.stream(agent, scope, ("agents", index), ids)
             )
         ]
+        if len(agents) > MAX_AGENTS:
+            raise ScenarioError(("agents",), f"{len(agents)} agents, more than the {MAX_AGENTS} an observation holds")
         return SampledEpisode(
             name=scenario.name,
             seed=self.seed,
@@ -197,9 +202,11 @@ class _Sampler:
             raise ScenarioError((*loc, "to_s_m"), f"the stream's range is empty: from {s_from:g} m to {s_to:g} m")
         if not 0.0 < gap_min <= gap_max:
             raise ScenarioError((*loc, "gap_m"), f"need 0 < min <= max, got [{gap_min:g}, {gap_max:g}] m")
-        cars = []
+        cars: list[SampledVehicle] = []
         s = s_from + self.rng.uniform(0.0, gap_max)
         while s < s_to:
+            if len(cars) == MAX_AGENTS:  # before a huge range with a tiny gap fills the memory
+                raise ScenarioError(loc, f"the stream has more than the {MAX_AGENTS} agents an observation holds")
             speed = self.number(stream.speed_mps, scope, (*loc, "speed_mps"))
             cars.append(
                 SampledVehicle(
@@ -250,7 +257,13 @@ class _Sampler:
         return number
 
     def number(self, value: Number, scope: dict[str, float], loc: Loc) -> float:
-        """One Number's value; a distribution draws once."""
+        """One Number's value, finite; a distribution draws once."""
+        number = self._draw(value, scope, loc)
+        if not math.isfinite(number):
+            raise ScenarioError(loc, f"is {number} (a number must be finite)")
+        return number
+
+    def _draw(self, value: Number, scope: dict[str, float], loc: Loc) -> float:
         if isinstance(value, Uniform):
             low, high = (_scalar(v, scope, loc) for v in value.uniform)
             return float(self.rng.uniform(low, high))
@@ -265,13 +278,11 @@ class _Sampler:
 
 
 def _scalar(value: float | int | str, scope: dict[str, float], loc: Loc) -> float:
-    if not isinstance(value, str):
-        return float(value)
     try:
-        return evaluate_expression(value, scope)
+        return evaluate_expression(value, scope) if isinstance(value, str) else float(value)
     except KeyError as exc:
         raise ScenarioError(loc, f"{value!r} names {exc.args[0]!r}, which is not defined before it") from None
-    except (ZeroDivisionError, TypeError) as exc:
+    except (ZeroDivisionError, TypeError, OverflowError) as exc:
         raise ScenarioError(loc, f"{value!r}: {exc}") from None
 
 
