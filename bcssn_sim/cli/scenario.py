@@ -4,8 +4,12 @@ format's JSON Schema (docs/scenarios.md)."""
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from bcssn_sim.cli.arguments import non_negative_int
+
+if TYPE_CHECKING:  # world's imports (numpy, the town) wait for the command to run
+    from world.scenario_sampling import SampledEpisode
 
 HELP = "validate scenario files, show or render a seed's episode, export the scenario JSON Schema"
 
@@ -43,7 +47,8 @@ def _validate(args: argparse.Namespace) -> int:
     return 2 if invalid else 0
 
 
-def _sampled(text: str, seed: int):  # -> SampledEpisode; world's imports wait for the command to run
+def _sampled(text: str, seed: int) -> "SampledEpisode":
+    """The episode ``seed`` draws of a scenario file, or of a known scenario's name."""
     from world.scenario_loading import load_scenario
     from world.scenario_sampling import sample
     from world.scenarios import builtin_catalogue
