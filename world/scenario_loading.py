@@ -68,6 +68,12 @@ def load_suite(path: Path) -> SuiteFile:
     return _load_model(path, SuiteFile)
 
 
+def is_suite_file(path: Path) -> bool:
+    """Whether a file reads as a suite (a mapping with ``scenarios``) rather than a scenario."""
+    data = _read(path)
+    return isinstance(data, dict) and "scenarios" in data and "name" not in data
+
+
 def check_scenario(scenario: ScenarioFile) -> list[tuple[Loc, str]]:
     """The semantic problems: names read before they are defined, then the first error sampling finds."""
     problems = undefined_names(scenario)
