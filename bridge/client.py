@@ -226,9 +226,10 @@ class WorldClient:
                 infos.append(message)
         if not infos:
             return [None]
-        # ties broken by a hash of (world, server): worlds that arrive together spread over equally loaded servers
+        # ties broken by a hash of (world, server): worlds that arrive together spread over equally loaded servers,
+        # and over servers that withhold their load (no "load" capability) by the hash alone
         return [
-            info.server_id for info in sorted(infos, key=lambda i: (i.worlds, _rendezvous(self.world_id, i.server_id)))
+            info.server_id for info in sorted(infos, key=lambda i: (_load(i), _rendezvous(self.world_id, i.server_id)))
         ]
 
     # requests --------------------------------------------------------------------------------------
@@ -317,6 +318,10 @@ class WorldClient:
         except ProtocolError as exc:  # a broken server message must not kill Zenoh's callback thread
             log.warning("world %s: undecodable message on %s: %s", self.world_id, sample.key_expr, exc)
             return None
+
+
+def _load(info: ServerInfo) -> int:
+    return info.worlds if "load" in info.capabilities else 0
 
 
 def _rendezvous(world_id: str, server_id: str) -> bytes:

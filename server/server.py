@@ -62,6 +62,8 @@ if TYPE_CHECKING:  # rerun is imported only when a session is recorded
 log = logging.getLogger(__name__)
 
 CAPABILITIES = ["lockstep", "streaming", "camera-perception", "batched-planning", "server-scoped-keys", "map-reuse"]
+LOAD_CAPABILITY = "load"
+"""Listed when ServerInfo.worlds is the server's load; without it the field is 0 and means nothing (withheld)."""
 SWEEP_INTERVAL_S = 1.0
 REFUSED_QUERIES_KEPT = 256
 """Over-quota queries kept to be answered rate_limited; past that they end unanswered (the querier times out)."""
@@ -128,26 +130,33 @@ class _Throttle:
         self._last: dict[tuple[str, ...], tuple[float, int]] = {}
         self._window_s, self._in_window, self._over = -float("inf"), 0, 0
 
-    def __call__(self, key: tuple[str, ...]) -> str | None:
+    def __call__(self, key: tuple[str, ...], now_s: float | None = None) -> str | None:
         """None: do not print; else the suffix to print (a count of the lines held back, or "")."""
-        now = time.monotonic()
+        now = time.monotonic() if now_s is None else now_s
         last, suppressed = self._last.get(key, (-float("inf"), 0))
         if now - last < self.interval_s:
             self._last[key] = (last, suppressed + 1)
             return None
         if now - self._window_s >= self.interval_s:
             self._window_s, self._in_window = now, 0
-        if self._in_window >= self.per_interval:  # many keys at once (a sender inventing world ids): count them
+        if self._in_window >= self.per_interval:  # many keys at once (a sender inventing world ids): count, not keep
             self._over += 1
-            self._last[key] = (last, suppressed + 1)
             return None
         self._in_window += 1
         if len(self._last) > 10_000:  # keys are the senders' choice: bound the table too
-            self._last.clear()
+            self.forget_quiet(now + self.interval_s)
         self._last[key] = (now, 0)
         held = suppressed + self._over
         self._over = 0
         return f" (+{held} more lines held back)" if held else ""
+
+    def forget_quiet(self, now_s: float) -> None:
+        """Drop the keys that would print again anyway (their interval is over); what they held back is told with the
+        next line of any key. Keys are the senders' choice: kept, they would hold memory long after a flood."""
+        for key, (last, suppressed) in list(self._last.items()):
+            if now_s - last >= self.interval_s:
+                del self._last[key]
+                self._over += suppressed
 
 
 class Server:
@@ -168,7 +177,7 @@ class Server:
         self.planner = planner
         self.recorder = recorder  # its calls only queue: its own worker thread logs, off the planning loop
         self.pipeline = PlanningPipeline(planner, reference=reference_planner, budget_ms=settings.planner_budget_ms)
-        self.worlds = WorldRegistry(idle_timeout_s=settings.idle_timeout_s)
+        self.worlds = WorldRegistry(settings.idle_timeout_s, settings.hello_grace_s)
         self.batch_sizes: deque[int] = deque(maxlen=10_000)  # the latest batches; totals below cover them all
         self._batches, self._planned = 0, 0
         self._displacement_sums_m, self._steps_compared = np.zeros(2), 0
@@ -177,7 +186,7 @@ class Server:
         self.failure: BaseException | None = None
         self._log_throttle = _Throttle()
         limits = settings.model_dump(include={f.name for f in dataclasses.fields(InboxLimits)})
-        self._events: Inbox[_Event] = Inbox(InboxLimits(**limits))
+        self._events: Inbox[_Event] = Inbox(InboxLimits(**limits, inbox_sources=2 * settings.max_worlds + 16))
         # filled by callbacks, emptied by the loop, under _side_lock: what the inbox refused, and presence changes
         self._side_lock = threading.Lock()
         self._refused_queries: deque[tuple[_Event, ProtocolError]] = deque(maxlen=REFUSED_QUERIES_KEPT)
@@ -186,6 +195,7 @@ class Server:
         self._bytes_since_trim = 0
         self._bytes_at_sweep = 0  # _bytes_since_trim at the previous sweep
         self.unscoped_hello = False  # set by start: the 1.0 hello on server/info is accepted
+        self.reports_load = True  # set by start: ServerInfo says how many worlds are registered
         self._stop = threading.Event()
         self._stop_asked = False  # set by request_stop: a plain flag, so that a signal handler takes no lock
         self._session: zenoh.Session | None = None
@@ -205,6 +215,9 @@ class Server:
                 "lets every world query server/**; worlds say hello on their own keys"
             )
         self.unscoped_hello = self.serves_unscoped and (s.unscoped_hello if s.unscoped_hello is not None else not acl)
+        # Under an ACL the worlds are tenants: a count that moves when any world registers tells each of them when
+        # the others come and go.
+        self.reports_load = s.report_load if s.report_load is not None else not acl
         _limit_malloc_arenas()  # before Zenoh's threads and the loop's exist: they share the arenas that trim empties
         self._session = open_session(
             s.zenoh_mode,
@@ -322,9 +335,9 @@ class Server:
         return ServerInfo(
             server_id=self.server_id,
             planner=bounded(self.planner.name, 256),
-            capabilities=CAPABILITIES,
+            capabilities=[*CAPABILITIES, *([LOAD_CAPABILITY] if self.reports_load else [])],
             max_message_bytes=self.settings.max_message_bytes,
-            worlds=len(self.worlds),
+            worlds=len(self.worlds) if self.reports_load else 0,
         )
 
     def inbox_stats(self) -> dict[str, int]:
@@ -391,6 +404,7 @@ class Server:
             "source_rate": f"over this world's quota of {self.settings.world_messages_per_s:g} messages and "
             f"{self.settings.world_bytes_per_s} bytes per second",
             "source_maps": f"over this world's quota of {self._events.limits.world_maps_per_s:g} maps per second",
+            "inbox_sources": f"the server tracks its most senders ({self._events.limits.inbox_sources}); try later",
         }.get(reason, "the server's inbox is full")
         return ProtocolError(ErrorCode.RATE_LIMITED, f"{what}: dropped unread; slow down")
 
@@ -418,15 +432,19 @@ class Server:
         if now < self._next_sweep_s:
             return
         self._next_sweep_s = now + SWEEP_INTERVAL_S
-        self._trim_after_burst()
-        for world_id in self.worlds.forget_idle(now):
+        self._log_throttle.forget_quiet(now)
+        forgotten = self.worlds.forget_idle(now)
+        for world_id in forgotten:
             if (more := self._log_throttle(("idle",))) is not None:
                 log.info(
-                    "world %s sent nothing for %.0f s and holds no liveliness token; its state is freed%s",
+                    "world %s holds no liveliness token and sent no map %.0f s after its hello or nothing for %.0f s; "
+                    "its state is freed%s",
                     world_id,
+                    self.worlds.hello_grace_s,
                     self.settings.idle_timeout_s,
                     more,
                 )
+        self._trim_after_burst(worlds_freed=bool(forgotten))
         with self._side_lock:
             dropped, self._refused_puts = self._refused_puts, Counter()
         for source, count in dropped.items():  # one rate_limited error per world and second, with the count
@@ -460,12 +478,13 @@ class Server:
             if alive:
                 self.worlds.set_alive(world_id, True)
 
-    def _trim_after_burst(self) -> None:
-        """Once a second after a burst of large payloads, hand the C heap's free pages back to the system (glibc
-        keeps them in its arenas otherwise, and a flood's RSS stayed for good; bench/flood.py measures it)."""
+    def _trim_after_burst(self, worlds_freed: bool) -> None:
+        """Once a second after a burst of large payloads, or when forgotten worlds' state was freed, hand the C heap's
+        free pages back to the system (glibc keeps them in its arenas otherwise, and a flood's RSS stayed for good;
+        bench/flood.py measures it). A hello flood's worlds are freed seconds after its payloads: trimmed then too."""
         handled = self._bytes_since_trim
         burst_ended = handled >= TRIM_QUIET_BYTES and handled - self._bytes_at_sweep < TRIM_QUIET_BYTES
-        if handled >= TRIM_AFTER_BYTES or burst_ended:
+        if handled >= TRIM_AFTER_BYTES or burst_ended or worlds_freed:
             handled = self._bytes_since_trim = 0
             _malloc_trim()
         self._bytes_at_sweep = handled
@@ -504,6 +523,8 @@ class Server:
             self._on_info(event)
             return None
         world_id = _world_id(event.key)
+        if event.kind == "hello":
+            self._check_room(world_id)  # before decoding: a flood of hellos for new ids past the cap costs no parse
         message = self._decode(event.payload)
         try:
             return self._dispatch_message(event, world_id, message)
@@ -596,12 +617,16 @@ class Server:
         else:
             self._reply(event.query, event.key, encode(self.info()))
 
-    def _hello(self, hello: WorldHello, event: _Event) -> None:
-        if hello.world_id not in self.worlds and len(self.worlds) >= self.settings.max_worlds:
+    def _check_room(self, world_id: str) -> None:
+        """ProtocolError(RATE_LIMITED) for a hello of a new world while the server holds its most worlds."""
+        if world_id not in self.worlds and len(self.worlds) >= self.settings.max_worlds:
             raise ProtocolError(
                 ErrorCode.RATE_LIMITED,
                 f"this server holds its most worlds ({self.settings.max_worlds}); try another server or later",
             )
+
+    def _hello(self, hello: WorldHello, event: _Event) -> None:
+        self._check_room(hello.world_id)
         self.worlds.register(hello)
         if self.wire_log is not None and event.payload is not None:
             self.wire_log.record(hello.world_id, hello, event.payload)

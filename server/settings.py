@@ -85,6 +85,12 @@ class ServerSettings(BaseModel):
     idle_timeout_s: float = Field(
         60.0, gt=0, description="a world without a liveliness token is forgotten after this long without a message"
     )
+    hello_grace_s: float = Field(
+        10.0,
+        gt=0,
+        description="a world without a liveliness token that has sent no map this long after its hello is forgotten "
+        "(at most idle_timeout_s)",
+    )
     serve_unscoped: bool | None = Field(
         None,
         description="also answer the 1.0 unscoped keys (default: when this server is the router, i.e. without connect)",
@@ -94,6 +100,12 @@ class ServerSettings(BaseModel):
         description="accept the 1.0 hello (a WorldHello as the payload of a query on bcssn/v1/server/info, a key "
         "that no ACL can confine to one world); default: on unless the zenoh_config enables access control, and "
         "never with an ACL. Worlds say hello on their own bcssn/v1/world/{id}/.../hello keys either way",
+    )
+    report_load: bool | None = Field(
+        None,
+        description="ServerInfo tells how many worlds are registered (capability load), for discovery to pick the "
+        "least-loaded server; default: on unless the zenoh_config enables access control (then the count would tell "
+        "each world when the others come and go)",
     )
     max_worlds: int = Field(
         1024, gt=0, description="worlds registered at once, in total; a hello past it is refused rate_limited"

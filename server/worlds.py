@@ -1,7 +1,9 @@
 """What the server remembers about each world, and the rules for when it forgets.
 
 A world is registered by its hello and forgotten when its liveliness token goes or, for a world that
-never declared a token, after ``idle_timeout_s`` without a message. A second hello for a world id is a
+never declared a token, after ``idle_timeout_s`` without a message; a token-less world that has sent no map
+``hello_grace_s`` after its hello is forgotten then (a hello costs a sender nothing, so hellos alone must not
+hold the server's memory for a whole idle timeout). A second hello for a world id is a
 re-announcement when it carries the same ``instance_id``; with another instance id it is refused while
 the first one is alive (``world_exists``).
 """
@@ -37,7 +39,13 @@ class WorldState:
     controller_memory: ControllerMemory = field(default_factory=ControllerMemory)
     steps: int = 0
     errors: int = 0
+    registered_s: float = field(default_factory=time.monotonic)
     last_seen_s: float = field(default_factory=time.monotonic)
+
+    @property
+    def engaged(self) -> bool:
+        """Sent a map since its hello: a world at work, not only an announcement."""
+        return bool(self.road_maps or self.hashed_maps)
 
     def start_episode(self, episode_id: int, road_map: RoadMap) -> None:
         """A new map starts an episode: the controller and the tracker forget the previous one."""
@@ -71,8 +79,9 @@ class WorldState:
 class WorldRegistry:
     """world id -> WorldState, and which worlds hold a liveliness token. Only the server's loop thread touches it."""
 
-    def __init__(self, idle_timeout_s: float) -> None:
+    def __init__(self, idle_timeout_s: float, hello_grace_s: float) -> None:
         self.idle_timeout_s = idle_timeout_s
+        self.hello_grace_s = min(hello_grace_s, idle_timeout_s)
         self._worlds: dict[str, WorldState] = {}
         self._alive: set[str] = set()  # world ids whose liveliness token is declared now
         self.served: OrderedDict[str, int] = OrderedDict()  # world id -> steps planned, the latest MAX_SERVED ids
@@ -105,6 +114,7 @@ class WorldRegistry:
                 field="world_id",
             )
         state = WorldState(hello=hello)
+        state.last_seen_s = state.registered_s
         self._worlds[hello.world_id] = state
         return state
 
@@ -117,12 +127,13 @@ class WorldRegistry:
         return self._worlds.pop(world_id, None) is not None
 
     def forget_idle(self, now_s: float | None = None) -> list[str]:
-        """Forget the token-less worlds not heard from for ``idle_timeout_s``; returns their ids."""
+        """Forget the token-less worlds not heard from for ``idle_timeout_s``, or without a map ``hello_grace_s``
+        after their hello; returns their ids."""
         now_s = time.monotonic() if now_s is None else now_s
         idle = [
             world_id
             for world_id, state in self._worlds.items()
-            if world_id not in self._alive and now_s - state.last_seen_s > self.idle_timeout_s
+            if world_id not in self._alive and not self._within_time(state, now_s)
         ]
         for world_id in idle:
             del self._worlds[world_id]
@@ -149,4 +160,9 @@ class WorldRegistry:
         return sorted(self._worlds)
 
     def _is_live(self, state: WorldState) -> bool:
-        return state.hello.world_id in self._alive or time.monotonic() - state.last_seen_s <= self.idle_timeout_s
+        return state.hello.world_id in self._alive or self._within_time(state, time.monotonic())
+
+    def _within_time(self, state: WorldState, now_s: float) -> bool:
+        if not state.engaged:
+            return now_s - state.registered_s <= self.hello_grace_s
+        return now_s - state.last_seen_s <= self.idle_timeout_s

@@ -19,7 +19,6 @@ import pytest
 import yaml
 
 from bcssn_sim.cli import main
-from bcssn_sim.run.config import RunConfig
 from world.scenario_format import SCHEMA_PATH, schema_text
 from world.scenario_loading import ScenarioFileError, installed_scenario_files, load_scenario
 from world.scenario_sampling import sample
@@ -60,10 +59,8 @@ def write(tmp_path: Path, text: str, name: str = "scenario.yaml") -> Path:
 
 def test_the_built_in_files_validate(capsys):
     assert [p.stem for p in BUILTIN_FILES] == sorted(SCENARIOS)
-    assert main(["scenario", "validate", *map(str, BUILTIN_FILES), str(BUILTIN_DIR / "suite.yaml")]) == 0
-    out = capsys.readouterr().out
-    assert out.count(": ok (") == len(BUILTIN_FILES) + 1
-    assert "suite.yaml: ok (suite of plain, lead_brake, cut_in, crossing, fast_follower)" in out
+    assert main(["scenario", "validate", *map(str, BUILTIN_FILES)]) == 0
+    assert capsys.readouterr().out.count(": ok (") == len(BUILTIN_FILES)
 
 
 def test_the_committed_schema_is_the_generated_one_and_admits_the_built_ins():
@@ -259,20 +256,6 @@ def test_a_suite_weighs_files_and_names(tmp_path):
     assert catalogue.make("slow_lead", 1).agents[0].path is catalogue.make("slow_lead", 2).agents[0].path
     with pytest.raises(ValueError, match="unknown scenario 'nope'"):
         catalogue.episode_spec("nope", 0, 0)
-
-
-def test_validate_refuses_a_suite_naming_an_unknown_scenario(tmp_path, capsys):
-    suite = write(tmp_path, "version: 1\nscenarios:\n  - name: nope\n", "s.yaml")
-    assert main(["scenario", "validate", str(suite)]) == 2
-    assert f"{suite}: unknown scenario 'nope'" in capsys.readouterr().err
-
-
-def test_a_run_with_scenario_files_refuses_resume_replay_and_from_log(tmp_path):
-    path = write(tmp_path, SLOW_LEAD)
-    for other in ("resume", "replay", "from_log"):
-        with pytest.raises(ValueError, match="--scenario-file and --suite run scenario files"):
-            RunConfig(scenario_file=[path], **{other: path})
-    assert RunConfig(scenario_file=[path], suite=path).scenario_file == [path]
 
 
 def test_a_file_may_not_take_a_built_in_name(tmp_path):

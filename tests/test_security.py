@@ -93,16 +93,18 @@ def test_world_a_cannot_say_hello_for_b_and_learns_nothing_of_b(setup):
     info_keys = [keys.SERVER_INFO, keys.server_info(server.server_id)]
 
     def answers(session) -> list:
-        return [
+        refusals = [
             (type(m).__name__, getattr(m, "code", None), getattr(m, "message", None))
             for key in info_keys
             for m in (decode(r.ok.payload.to_bytes()) for r in session.get(key, payload=hello_b, timeout=2) if r.ok)
         ]
+        infos = [decode(r.ok.payload.to_bytes()) for r in session.get(info_keys[1], timeout=2) if r.ok]
+        return refusals + [(type(m).__name__, m.worlds, tuple(m.capabilities)) for m in infos]
 
     session = open_session("client", config_file=files["A"])
     try:
         before = answers(session)
-        assert before and all(kind == "ErrorMessage" for kind, _, _ in before), before
+        assert [kind for kind, _, _ in before] == ["ErrorMessage"] * len(info_keys) + ["ServerInfo"], before
         assert "B" not in server.worlds
         with world(files, "B", "B") as victim:  # B's own hello
             victim.send_map(probe_map("B"))

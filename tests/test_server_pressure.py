@@ -254,12 +254,14 @@ def test_a_bursts_tail_under_the_trim_threshold_is_trimmed_once_the_burst_ends(m
     monkeypatch.setattr(server_module, "_malloc_trim", lambda: trims.append(1))
     server = quiet_server()
     server._bytes_since_trim = 3 * server_module.TRIM_QUIET_BYTES  # a burst's tail, far under TRIM_AFTER_BYTES
-    server._trim_after_burst()  # the second it arrived in: still a burst
+    server._trim_after_burst(worlds_freed=False)  # the second it arrived in: still a burst
     assert trims == []
-    server._trim_after_burst()  # a quiet second: the burst ended
+    server._trim_after_burst(worlds_freed=False)  # a quiet second: the burst ended
     assert trims == [1]
-    server._trim_after_burst()
+    server._trim_after_burst(worlds_freed=False)
     assert trims == [1]
+    server._trim_after_burst(worlds_freed=True)  # a hello flood's worlds, freed seconds after its payloads
+    assert trims == [1, 1]
 
 
 def test_a_rounds_steps_are_planned_before_its_maps_are_decoded(monkeypatch):

@@ -334,7 +334,9 @@ class ServerInfo(Message):
     planner: Text
     capabilities: list[Name] = Field(default_factory=list, max_length=64)
     max_message_bytes: int = Field(gt=0, le=2**31)
-    worlds: Count = Field(0, description="worlds this server serves now (its load)")
+    worlds: Count = Field(
+        0, description="worlds this server serves now (its load); 0, meaning nothing, without the capability 'load'"
+    )
 
 
 class Waypoint(WireModel):
