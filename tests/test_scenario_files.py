@@ -19,6 +19,7 @@ import pytest
 import yaml
 
 from bcssn_sim.cli import main
+from bcssn_sim.run.config import RunConfig
 from world.scenario_format import SCHEMA_PATH, schema_text
 from world.scenario_loading import ScenarioFileError, installed_scenario_files, load_scenario
 from world.scenario_sampling import sample
@@ -59,8 +60,10 @@ def write(tmp_path: Path, text: str, name: str = "scenario.yaml") -> Path:
 
 def test_the_built_in_files_validate(capsys):
     assert [p.stem for p in BUILTIN_FILES] == sorted(SCENARIOS)
-    assert main(["scenario", "validate", *map(str, BUILTIN_FILES)]) == 0
-    assert capsys.readouterr().out.count(": ok (") == len(BUILTIN_FILES)
+    assert main(["scenario", "validate", *map(str, BUILTIN_FILES), str(BUILTIN_DIR / "suite.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert out.count(": ok (") == len(BUILTIN_FILES) + 1
+    assert "suite.yaml: ok (suite of plain, lead_brake, cut_in, crossing, fast_follower)" in out
 
 
 def test_the_committed_schema_is_the_generated_one_and_admits_the_built_ins():
@@ -207,6 +210,19 @@ def test_validate_refuses_a_bad_file_naming_field_and_line(tmp_path, capsys, val
         ("{kind: vehicle, column: E1, start_s_m: 1, speed_mps: 5, colour: red}", "agents.0.colour", "Extra inputs"),
         ("{kind: truck, column: E1}", "agents.0", "does not match any of the expected tags"),
         ("{kind: vehicle, column: E1, meet_ego: {}, speed_mps: 5}", "agents.0.meet_ego", "needs a side-road column"),
+        ("{kind: vehicle, column: E1, start_s_m: 1, speed_mps: 5, length_m: -4}", "agents.0.length_m", "positive"),
+        ("{kind: vehicle, column: E1, start_s_m: 1, speed_mps: -1}", "agents.0.speed_mps", "at least 0, got -1"),
+        (
+            "{kind: vehicle, column: E1, start_s_m: 1, speed_mps: 5, driver: {comfort_decel_mps2: 0}}",
+            "agents.0.driver.comfort_decel_mps2",
+            "must be positive, got 0",
+        ),
+        (
+            "{kind: vehicle, column: E1, start_s_m: 1, speed_mps: 5, lane_change: "
+            "{offset_m: 3, duration_s: 0, trigger_ahead_m: 0}}",
+            "agents.0.lane_change.duration_s",
+            "must be positive, got 0",
+        ),
     ],
 )
 def test_validate_refuses_bad_agents(tmp_path, agent, loc, message):
@@ -256,6 +272,20 @@ def test_a_suite_weighs_files_and_names(tmp_path):
     assert catalogue.make("slow_lead", 1).agents[0].path is catalogue.make("slow_lead", 2).agents[0].path
     with pytest.raises(ValueError, match="unknown scenario 'nope'"):
         catalogue.episode_spec("nope", 0, 0)
+
+
+def test_validate_refuses_a_suite_naming_an_unknown_scenario(tmp_path, capsys):
+    suite = write(tmp_path, "version: 1\nscenarios:\n  - name: nope\n", "s.yaml")
+    assert main(["scenario", "validate", str(suite)]) == 2
+    assert f"{suite}: unknown scenario 'nope'" in capsys.readouterr().err
+
+
+def test_a_run_with_scenario_files_refuses_resume_replay_and_from_log(tmp_path):
+    path = write(tmp_path, SLOW_LEAD)
+    for other in ("resume", "replay", "from_log"):
+        with pytest.raises(ValueError, match="--scenario-file and --suite run scenario files"):
+            RunConfig(scenario_file=[path], **{other: path})
+    assert RunConfig(scenario_file=[path], suite=path).scenario_file == [path]
 
 
 def test_a_file_may_not_take_a_built_in_name(tmp_path):
@@ -369,4 +399,10 @@ def test_a_stream_is_bounded_by_what_an_observation_holds(tmp_path):
     stream = "{kind: stream, column: E1, from_s_m: 0, to_s_m: 1e9, gap_m: [0.01, 0.02], speed_mps: 5}"
     text = MINIMAL.format(duration=10, column="E2", speed=10) + f"agents:\n  - {stream}\n"
     with pytest.raises(ScenarioFileError, match="agents.0: the stream has more than the 512 agents"):
+        load_scenario(write(tmp_path, text))
+
+
+def test_the_environment_stays_within_the_wire_bounds(tmp_path):
+    text = MINIMAL.format(duration=10, column="E2", speed=10) + "environment: {road_grade_rad: 0.9}\n"
+    with pytest.raises(ScenarioFileError, match=r":\d+: environment: road_grade_rad: Input should be less than"):
         load_scenario(write(tmp_path, text))

@@ -15,7 +15,7 @@ from functools import lru_cache
 from itertools import count
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from model.driver_model import DriverParams
 from model.polyline import Path, project
@@ -56,6 +56,20 @@ CONSTANTS: dict[str, float] = {
     "pi": float(np.pi),
 }
 EGO_NAMES = ("ego_start_s_m", "ego_speed_mps")
+# What the world needs of a hard brake (it decelerates, it waits) and of a lane change (it takes time).
+_BRAKE: dict[str, dict[str, float]] = {"decel_mps2": {"above": 0.0}, "hold_s": {"low": 0.0}}
+_CHANGE: dict[str, dict[str, float]] = {"duration_s": {"above": 0.0}}
+# The driver's fields, in draw order, with what the IDM needs of each.
+_DRIVER_BOUNDS: dict[str, dict[str, float]] = {
+    "desired_speed_mps": {"low": 0.0},
+    "max_accel_mps2": {"above": 0.0},
+    "comfort_decel_mps2": {"above": 0.0},
+    "time_headway_s": {"low": 0.0},
+    "min_gap_m": {"low": 0.0},
+    "max_decel_mps2": {"above": 0.0},
+    "attention_ttc_s": {"low": 0.0},
+    "reaction_time_s": {"low": 0.0},
+}
 # An episode's agents travel in every Observation, which holds at most this many.
 MAX_AGENTS: int = next(m.max_length for m in Observation.model_fields["agents"].metadata if hasattr(m, "max_length"))
 Loc = tuple[str | int, ...]
@@ -127,11 +141,11 @@ class _Sampler:
 
     def episode(self, scenario: ScenarioFile) -> SampledEpisode:
         scope = self.variables(scenario.variables, dict(CONSTANTS), ("variables",))
-        duration_s = self.positive(scenario.duration_s, scope, ("duration_s",))
+        duration_s = self.number(scenario.duration_s, scope, ("duration_s",), above=0.0)
         ego = scenario.ego
         _check_column(ego.column, ("ego", "column"))
         start_s_m = self.number(ego.start_s_m, scope, ("ego", "start_s_m"))
-        speed_mps = self.number(ego.speed_mps, scope, ("ego", "speed_mps"))
+        speed_mps = self.number(ego.speed_mps, scope, ("ego", "speed_mps"), low=0.0)
         scope = {**scope, EGO_NAMES[0]: start_s_m, EGO_NAMES[1]: speed_mps}
         ids = count(1)
         agents: list[SampledVehicle] = [
@@ -170,10 +184,10 @@ class _Sampler:
     ) -> SampledVehicle:
         _check_column(agent.column, (*loc, "column"))
         scope = self.variables(agent.variables, scope, (*loc, "variables"))
-        speed = self.number(agent.speed_mps, scope, (*loc, "speed_mps"))
+        speed = self.number(agent.speed_mps, scope, (*loc, "speed_mps"), low=0.0)
         driver = self.driver(agent.driver, speed, scope, (*loc, "driver"))
-        length = self.number(agent.length_m, scope, (*loc, "length_m"))
-        width = self.number(agent.width_m, scope, (*loc, "width_m"))
+        length = self.number(agent.length_m, scope, (*loc, "length_m"), above=0.0)
+        width = self.number(agent.width_m, scope, (*loc, "width_m"), above=0.0)
         if agent.start_s_m is not None:
             s0 = self.number(agent.start_s_m, scope, (*loc, "start_s_m"))
         else:
@@ -189,8 +203,10 @@ class _Sampler:
             driver=driver,
             length_m=length,
             width_m=width,
-            hard_brake=None if brake is None else HardBrake(*self.fields(brake, scope, (*loc, "hard_brake"))),
-            lane_change=None if change is None else LaneChange(*self.fields(change, scope, (*loc, "lane_change"))),
+            hard_brake=None if brake is None else HardBrake(*self.fields(brake, scope, (*loc, "hard_brake"), **_BRAKE)),
+            lane_change=None
+            if change is None
+            else LaneChange(*self.fields(change, scope, (*loc, "lane_change"), **_CHANGE)),
         )
 
     def stream(self, stream: Stream, scope: dict[str, float], loc: Loc, ids: Iterator[int]) -> list[SampledVehicle]:
@@ -207,7 +223,7 @@ class _Sampler:
         while s < s_to:
             if len(cars) == MAX_AGENTS:  # before a huge range with a tiny gap fills the memory
                 raise ScenarioError(loc, f"the stream has more than the {MAX_AGENTS} agents an observation holds")
-            speed = self.number(stream.speed_mps, scope, (*loc, "speed_mps"))
+            speed = self.number(stream.speed_mps, scope, (*loc, "speed_mps"), low=0.0)
             cars.append(
                 SampledVehicle(
                     track_id=next(ids),
@@ -215,52 +231,54 @@ class _Sampler:
                     s0_m=s,
                     speed0_mps=speed,
                     driver=self.driver(stream.driver, speed, scope, (*loc, "driver")),
-                    length_m=self.number(stream.length_m, scope, (*loc, "length_m")),
-                    width_m=self.number(stream.width_m, scope, (*loc, "width_m")),
+                    length_m=self.number(stream.length_m, scope, (*loc, "length_m"), above=0.0),
+                    width_m=self.number(stream.width_m, scope, (*loc, "width_m"), above=0.0),
                 )
             )
             s += self.rng.uniform(gap_min, gap_max)
         return cars
 
     def driver(self, driver: Driver, speed_mps: float, scope: dict[str, float], loc: Loc) -> DriverParams:
-        desired = driver.desired_speed_mps
-        values = {
-            "desired_speed_mps": speed_mps
-            if desired is None
-            else self.number(desired, scope, (*loc, "desired_speed_mps"))
-        }
-        for name in ("max_accel_mps2", "comfort_decel_mps2", "time_headway_s", "min_gap_m", "max_decel_mps2"):
-            values[name] = self.number(getattr(driver, name), scope, (*loc, name))
-        attention = driver.attention_ttc_s
-        values["attention_ttc_s"] = (
-            float("inf") if attention is None else self.number(attention, scope, (*loc, "attention_ttc_s"))
-        )
-        values["reaction_time_s"] = self.number(driver.reaction_time_s, scope, (*loc, "reaction_time_s"))
+        """The IDM's parameters in ``Driver``'s field order; the IDM divides by the accelerations (> 0) and needs
+        no negative speed, headway, gap or reaction time."""
+        values = {"desired_speed_mps": speed_mps}
+        for name, bound in _DRIVER_BOUNDS.items():
+            value = getattr(driver, name)
+            if value is not None:
+                values[name] = self.number(value, scope, (*loc, name), **bound)
         return DriverParams(**values)
 
-    def fields(self, model: BaseModel, scope: dict[str, float], loc: Loc) -> list[float]:
-        """A model's numbers in its fields' order."""
-        return [self.number(getattr(model, name), scope, (*loc, name)) for name in type(model).model_fields]
+    def fields(self, model: BaseModel, scope: dict[str, float], loc: Loc, **bounds: dict[str, float]) -> list[float]:
+        """A model's numbers in its fields' order, each within its ``bounds`` (``low``/``above``) if given."""
+        return [
+            self.number(getattr(model, name), scope, (*loc, name), **bounds.get(name, {}))
+            for name in type(model).model_fields
+        ]
 
     def environment(self, scenario: ScenarioFile, scope: dict[str, float]) -> Environment:
         wind_speed, wind_dir, grade = self.fields(scenario.environment, scope, ("environment",))
-        return Environment(
-            wind_x_mps=wind_speed * np.cos(wind_dir),
-            wind_y_mps=wind_speed * np.sin(wind_dir),
-            road_grade_rad=grade,
-        )
+        try:
+            return Environment(
+                wind_x_mps=wind_speed * np.cos(wind_dir),
+                wind_y_mps=wind_speed * np.sin(wind_dir),
+                road_grade_rad=grade,
+            )
+        except ValidationError as exc:  # the wire's bounds (a grade within +-0.5 rad, a wind of road speeds)
+            error = exc.errors()[0]
+            raise ScenarioError(("environment",), f"{error['loc'][0]}: {error['msg']}") from None
 
-    def positive(self, value: Number, scope: dict[str, float], loc: Loc) -> float:
-        number = self.number(value, scope, loc)
-        if not number > 0.0:
-            raise ScenarioError(loc, f"must be positive, got {number:g}")
-        return number
-
-    def number(self, value: Number, scope: dict[str, float], loc: Loc) -> float:
-        """One Number's value, finite; a distribution draws once."""
+    def number(
+        self, value: Number, scope: dict[str, float], loc: Loc, low: float | None = None, above: float | None = None
+    ) -> float:
+        """One Number's value, finite, at least ``low`` or more than ``above`` if given; a distribution draws
+        once."""
         number = self._draw(value, scope, loc)
         if not math.isfinite(number):
             raise ScenarioError(loc, f"is {number} (a number must be finite)")
+        if low is not None and number < low:
+            raise ScenarioError(loc, f"must be at least {low:g}, got {number:g}")
+        if above is not None and not number > above:
+            raise ScenarioError(loc, f"must be positive, got {number:g}")
         return number
 
     def _draw(self, value: Number, scope: dict[str, float], loc: Loc) -> float:
