@@ -5,6 +5,9 @@ its docstring); this script runs in the project's environment and never imports 
 
     python bench/bench_raster_l5kit.py DATA ref.npz [--json PATH]
 
+A reference with history (``--history-frames K``) is compared channel by channel with ours drawn at
+``history_num_frames=K``: the agents and the ego of every frame, then the map.
+
 DATA is the zarr the reference was made from (box_debug: two channels compared, agents and ego), or
 the dataset directory (py_semantic: five channels; our map is read from its semantic_map.pb with the
 world transform of its meta.json). Ours are drawn with ``style="l5kit"``. Per channel: IoU of the
@@ -15,6 +18,7 @@ our samples' (``model.data.samples``) are reported too.
 """
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -22,7 +26,7 @@ import numpy as np
 
 from model.data.dataset_dir import open_dataset
 from model.data.samples import EgoSamples
-from model.raster import CHANNEL_NAMES, L5KIT_CONFIG
+from model.raster import L5KIT_CONFIG
 
 
 def channel_agreement(ours: np.ndarray, theirs: np.ndarray) -> dict[str, float]:
@@ -47,13 +51,17 @@ def main() -> None:
 
     reference = np.load(args.reference)
     theirs = reference["image"]
-    samples = EgoSamples(open_dataset(args.data, own_maps=False), L5KIT_CONFIG)  # the map l5kit read, not ours
+    history = int(reference["history_num_frames"]) if "history_num_frames" in reference else 0
+    config = dataclasses.replace(L5KIT_CONFIG, history_num_frames=history)
+    samples = EgoSamples(open_dataset(args.data, own_maps=False), config)  # the map l5kit read, not ours
     ours = [samples[int(i)] for i in reference["frame_index"]]
+    # box_debug has the box channels only, which come first in both layouts
     images = np.stack([np.round(o["image"][..., : theirs.shape[-1]] * 255).astype(np.uint8) for o in ours])
-    names = CHANNEL_NAMES[: theirs.shape[-1]]
+    names = config.channel_names[: theirs.shape[-1]]
     result = {
         "data": str(args.data),
         "map_type": str(reference["map_type"]),
+        "history_num_frames": history,
         "rasters": int(len(images)),
         "channels": {name: channel_agreement(images[..., c], theirs[..., c]) for c, name in enumerate(names)},
     }

@@ -1,9 +1,18 @@
-"""Bird's-eye-view rasterizer in l5kit's ``py_semantic`` convention (history 0, 5 channels).
+"""Bird's-eye-view rasterizer in l5kit's ``py_semantic`` convention.
 
 ``rasterize(frame, road_map)`` turns a :class:`~model.scene.SceneFrame` (planner world frame) and the
 episode's :class:`~model.scene.RoadMap` into a ``(224, 224, 5)`` float32 image in [0, 1], HWC, with
 channels ``[agents, ego, map R, map G, map B]``. The server (closed loop) and the training data use
 this one function, so the network sees the same picture in both.
+
+History (``RasterConfig(history_num_frames=k, history_step_size=s)``, l5kit's ``BoxRasterizer`` layout):
+``rasterize(frame, road_map, config, history=past)`` with ``past`` the frames ``s, 2s, .., ks`` steps (0.1 s
+each) back, newest first, ``None`` where that frame was not observed, gives ``2 (k + 1) + 3`` channels:
+the agents of the current frame and of each past frame (current first), then the ego of each, then the
+map of the current frame, every box drawn in the *current* ego's raster frame. A frame that does not
+exist (before a scene's or an episode's start) leaves its two channels empty, as l5kit's rasterizer
+does when the history slice is cut at the scene's first frame; an agent absent from a past frame is not
+in that frame's channel.
 
 Geometry (l5kit's ``RenderContext`` with ``set_origin_to_bottom=True``): 0.5 m per pixel, the ego
 centre at 25 % of the width from the left and at half the height. A point (x forward, y left) in the
@@ -45,7 +54,7 @@ outlines. Two styles (``RasterConfig.style``):
 """
 
 import warnings
-from collections.abc import Collection, Mapping
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
 
@@ -111,6 +120,25 @@ class RasterConfig:
     pixel_size_m: float = 0.5
     ego_center: tuple[float, float] = (0.25, 0.5)
     style: RasterStyleName = "bcssn"
+    history_num_frames: int = 0  # past frames drawn besides the current one (l5kit's history_num_frames)
+    history_step_size: int = 1  # 0.1 s frames between two drawn ones (l5kit 1.5.0 knows 1 only)
+
+    def __post_init__(self) -> None:
+        if self.history_num_frames < 0 or self.history_step_size < 1:
+            raise ValueError(
+                f"history_num_frames must be >= 0 and history_step_size >= 1, got {self.history_num_frames} "
+                f"and {self.history_step_size}"
+            )
+
+    @property
+    def channel_names(self) -> tuple[str, ...]:
+        """Agents of each frame (current first), the ego of each, then the map; history 0: ``CHANNEL_NAMES``."""
+        back = [f"_t-{j * self.history_step_size}" if j else "" for j in range(self.history_num_frames + 1)]
+        return (*(f"agents{b}" for b in back), *(f"ego{b}" for b in back), *CHANNEL_NAMES[2:])
+
+    @property
+    def num_channels(self) -> int:
+        return len(self.channel_names)
 
     @property
     def radius_m(self) -> float:
@@ -128,20 +156,21 @@ L5KIT_CONFIG = RasterConfig(style="l5kit")
 def raster_spec(config: RasterConfig) -> dict[str, Any]:
     """``config`` as JSON values, as a checkpoint records the rasters its network was trained on."""
     return {
-        "channels": list(CHANNEL_NAMES),
+        "channels": list(config.channel_names),
         "size_px": [config.size_px, config.size_px],
         "pixel_size_m": config.pixel_size_m,
         "ego_center": list(config.ego_center),
         "style": config.style,
+        "history_num_frames": config.history_num_frames,
+        "history_step_size": config.history_step_size,
     }
 
 
 def raster_config_from_spec(spec: Mapping[str, Any], origin: str) -> RasterConfig:
     """The RasterConfig ``raster_spec`` wrote. A spec without a style (written before styles were recorded)
-    is read in the default style, with a warning that names ``origin``; a spec of other channels, a
-    non-square raster or an unknown style is an error."""
-    if list(spec.get("channels", CHANNEL_NAMES)) != list(CHANNEL_NAMES):
-        raise ValueError(f"{origin}: raster channels {spec['channels']}, this rasterizer draws {list(CHANNEL_NAMES)}")
+    is read in the default style, with a warning that names ``origin``; one without history fields (written
+    before history) is history 0; a spec of other channels than its history's, a non-square raster or an
+    unknown style is an error."""
     height, width = spec.get("size_px", (DEFAULT_CONFIG.size_px, DEFAULT_CONFIG.size_px))
     if height != width:
         raise ValueError(f"{origin}: a {height} x {width} raster; this rasterizer draws square ones")
@@ -156,12 +185,19 @@ def raster_config_from_spec(spec: Mapping[str, Any], origin: str) -> RasterConfi
     if style not in RASTER_STYLE_NAMES:
         raise ValueError(f"{origin}: unknown raster style {style!r}; known: {', '.join(RASTER_STYLE_NAMES)}")
     center = spec.get("ego_center", DEFAULT_CONFIG.ego_center)
-    return RasterConfig(
+    config = RasterConfig(
         size_px=int(height),
         pixel_size_m=float(spec.get("pixel_size_m", DEFAULT_CONFIG.pixel_size_m)),
         ego_center=(float(center[0]), float(center[1])),
         style=style,
+        history_num_frames=int(spec.get("history_num_frames", 0)),
+        history_step_size=int(spec.get("history_step_size", 1)),
     )
+    if list(spec.get("channels", config.channel_names)) != list(config.channel_names):
+        raise ValueError(
+            f"{origin}: raster channels {spec['channels']}, this rasterizer draws {list(config.channel_names)}"
+        )
+    return config
 
 
 def raster_from_ego(config: RasterConfig = DEFAULT_CONFIG) -> np.ndarray:
@@ -356,17 +392,46 @@ def _draw_map(
         cv2.polylines(image, crossings, True, CROSSWALK_RGB, lineType=cv2.LINE_AA, shift=_CV2_SHIFT)
 
 
-def render_boxes(frame: SceneFrame, matrix: np.ndarray, config: RasterConfig = DEFAULT_CONFIG) -> np.ndarray:
-    """(H, W, 2) uint8 [agents, ego] box channels; ``matrix`` is ``raster_from_world`` of the frame's ego."""
+def render_boxes(
+    frame: SceneFrame,
+    matrix: np.ndarray,
+    config: RasterConfig = DEFAULT_CONFIG,
+    history: Sequence[SceneFrame | None] = (),
+) -> np.ndarray:
+    """(H, W, 2 (k + 1)) uint8 box channels: the agents of ``frame`` and of each of its ``history`` frames (k of
+    ``config``; newest first, None or missing: not observed, left empty), then the ego of each; ``matrix`` is
+    ``raster_from_world`` of the frame's ego, in which every frame is drawn."""
+    frames = history_frames(frame, history, config)
     size = config.size_px
-    ego_xy = np.asarray(frame.ego_xy_m, dtype=np.float64)[:2]
-    agents = np.zeros((size, size), dtype=np.uint8)
-    _draw_boxes(agents, matrix, frame.agents_xy_m, frame.agents_yaw_rad, frame.agents_extent_m, ego_xy, config)
-    ego = np.zeros((size, size), dtype=np.uint8)
-    _draw_boxes(
-        ego, matrix, ego_xy[None], np.array([frame.ego_yaw_rad]), np.asarray(frame.ego_extent_m)[None], ego_xy, config
-    )
-    return np.stack([agents, ego], axis=-1)
+    ego_xy = np.asarray(frame.ego_xy_m, dtype=np.float64)[:2]  # the culling centre of every frame
+    # Channels first: cv2 draws into contiguous (H, W) planes of the stack.
+    boxes = np.zeros((2 * len(frames), size, size), dtype=np.uint8)
+    for i, past in enumerate(frames):
+        if past is None:
+            continue
+        agents, ego = boxes[i], boxes[len(frames) + i]
+        _draw_boxes(agents, matrix, past.agents_xy_m, past.agents_yaw_rad, past.agents_extent_m, ego_xy, config)
+        past_ego = np.asarray(past.ego_xy_m, dtype=np.float64)[:2]
+        _draw_boxes(
+            ego,
+            matrix,
+            past_ego[None],
+            np.array([past.ego_yaw_rad]),
+            np.asarray(past.ego_extent_m)[None],
+            ego_xy,
+            config,
+        )
+    return boxes.transpose(1, 2, 0)
+
+
+def history_frames(
+    frame: SceneFrame, history: Sequence[SceneFrame | None], config: RasterConfig
+) -> list[SceneFrame | None]:
+    """``[frame, *history]`` padded with None (not observed) to ``config``'s k + 1 frames; more history than k
+    is an error (the caller asked for other frames than the raster draws)."""
+    if len(history) > config.history_num_frames:
+        raise ValueError(f"{len(history)} history frames for a raster of {config.history_num_frames}")
+    return [frame, *history, *[None] * (config.history_num_frames - len(history))]
 
 
 def render_map(
@@ -452,15 +517,27 @@ def cut_map(layer: MapLayer, matrix: np.ndarray, config: RasterConfig = DEFAULT_
     )
 
 
+def present_channels(raster: np.ndarray) -> np.ndarray:
+    """The (H, W, 5) ``CHANNEL_NAMES`` view of an (H, W, 2 (k + 1) + 3) raster: the current frame's agents and ego
+    and the map, i.e. the history-0 raster of the same frame (what the recording shows)."""
+    boxes = raster.shape[-1] - 3
+    if boxes < 2 or boxes % 2:
+        raise ValueError(f"raster must be (H, W, 2 (k + 1) + 3), got {raster.shape}")
+    return raster[..., [0, boxes // 2, boxes, boxes + 1, boxes + 2]]
+
+
 def rasterize(
     frame: SceneFrame,
     road_map: RoadMap,
     config: RasterConfig = DEFAULT_CONFIG,
     active_faces: Collection[str] = (),
     cut_from_layer: bool = False,
+    history: Sequence[SceneFrame | None] = (),
 ) -> np.ndarray:
-    """(H, W, 5) float32 raster in [0, 1] of ``frame`` centred on its ego, channels ``CHANNEL_NAMES``;
-    ``active_faces``: ids of the frame's active traffic-light faces (lanes they control change colour).
+    """(H, W, C) float32 raster in [0, 1] of ``frame`` centred on its ego, channels ``config.channel_names``
+    (history 0: ``CHANNEL_NAMES``); ``history``: the past frames the config draws, newest first (None: not
+    observed; see the module docstring); ``active_faces``: ids of the frame's active traffic-light faces (lanes
+    they control change colour; the current frame's, as l5kit draws them).
     ``cut_from_layer``: the map channels are cut out of the map drawn once (``map_layer``, ``cut_map``: what the
     server does every step of an episode) instead of drawn for this frame; within the tested tolerance."""
     matrix = raster_from_world(np.asarray(frame.ego_xy_m, dtype=np.float64)[:2], frame.ego_yaw_rad, config)
@@ -469,8 +546,9 @@ def rasterize(
     rgb = render_map(road_map, matrix, config, active_faces) if layer is None else cut_map(layer, matrix, config)
     # Writing the uint8 layers into one preallocated float image is the cheapest conversion (~0.25 ms);
     # dividing (not multiplying by 1/255) gives l5kit's float values to the last bit.
-    image = np.empty((size, size, NUM_CHANNELS), dtype=np.float32)
-    image[..., :2] = render_boxes(frame, matrix, config)
-    image[..., 2:] = rgb
+    boxes = 2 * (config.history_num_frames + 1)
+    image = np.empty((size, size, boxes + 3), dtype=np.float32)
+    image[..., :boxes] = render_boxes(frame, matrix, config, history)
+    image[..., boxes:] = rgb
     image /= np.float32(255.0)
     return image

@@ -21,9 +21,10 @@ from bridge.convert import scene_from_observation, trajectory_to_world, waypoint
 from dynamics import ControllerMemory, TrajectoryController, VehicleState
 from dynamics import forces as vehicle_forces
 from model.evaluation.displacement import displacement_errors
-from model.planners.base import Planner, PlanningInput, planning_input
+from model.planners.base import Planner, PlanningInput, planner_history, planning_input
 from model.planners.safety import SafetyDecision, SafetyLayer
 from model.scene import RoadMap, SceneFrame
+from server.history import HistoryBuffer
 from server.perception import CameraTracker
 from unity_protocol.errors import ErrorCode, ProtocolError, bounded
 from unity_protocol.messages import TRAJECTORY_DT_S, Action, Observation, SafetyVerdict, VehicleParams
@@ -36,6 +37,7 @@ class StepRequest:
     vehicle: VehicleParams
     controller_memory: ControllerMemory = ControllerMemory()
     camera_tracker: CameraTracker | None = None  # set: plan on the camera's detections, not privileged agents
+    history: HistoryBuffer | None = None  # the world's past scenes, for a planner that reads history
 
 
 @dataclass(frozen=True)
@@ -58,13 +60,14 @@ class PlanningPipeline:
         self.reference = reference
         self.guard = PlannerGuard(planner, budget_ms)
         self.controller = TrajectoryController()
+        self.history = planner_history(planner)
 
     def plan_batch(self, requests: list[StepRequest]) -> list[StepResult]:
         """One result per request; raises PlannerError (for all of them) when the planner misbehaves."""
         started = time.perf_counter()
         scenes = [self._scene(r) for r in requests]
         inputs = [
-            planning_input(self.planner, s, r.road_map, r.observation.raster, r.vehicle)
+            planning_input(self.planner, s, r.road_map, r.observation.raster, r.vehicle, self._history(r, s))
             for r, s in zip(requests, scenes, strict=True)
         ]
         trajectories = self.guard.plan(inputs)
@@ -78,6 +81,12 @@ class PlanningPipeline:
             return results
         errors = displacement_errors(trajectories, np.asarray(self.reference.plan(inputs)))
         return [replace(result, displacement_m=error) for result, error in zip(results, errors, strict=True)]
+
+    def _history(self, request: StepRequest, scene: SceneFrame) -> tuple[SceneFrame | None, ...]:
+        """The past frames the planner asked for, from the world's buffer (which then keeps ``scene``)."""
+        if request.history is None or self.history.num_frames == 0:
+            return ()
+        return request.history.observe(scene, self.history.num_frames, self.history.step_size)
 
     def _scene(self, request: StepRequest) -> SceneFrame:
         obs = request.observation

@@ -34,7 +34,7 @@ from pydantic import BaseModel
 from bridge.convert import road_map_from_message
 from bridge.session import access_control_enabled, open_session
 from model.planners.base import Planner, planner_raster_config
-from model.raster import rasterize
+from model.raster import present_channels, rasterize
 from model.scene import RoadMap
 from server.inbox import Inbox, InboxLimits
 from server.outbox import Outbox
@@ -692,7 +692,7 @@ class Server:
         if self.recorder is not None:
             # No raster when the planner needed none: the recorder's worker renders it, as the planner would have.
             raster = (
-                result.raster
+                present_channels(result.raster)  # a raster with history: its current frame
                 if result.raster is not None
                 else partial(rasterize, result.scene, pending.road_map, planner_raster_config(self.planner))
             )
@@ -790,6 +790,7 @@ def _request(pending: _PendingStep) -> StepRequest:
         vehicle=state.hello.vehicle,
         controller_memory=state.controller_memory,
         camera_tracker=state.camera_tracker if state.hello.perception == "camera" else None,
+        history=state.history,
     )
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 from dynamics import ControllerMemory
 from model.scene import RoadMap
+from server.history import HistoryBuffer
 from server.perception import CameraTracker
 from unity_protocol.errors import ErrorCode, ProtocolError
 from unity_protocol.messages import WorldHello
@@ -36,6 +37,7 @@ class WorldState:
     road_maps: dict[int, RoadMap] = field(default_factory=dict)  # episode id -> map (the latest MAPS_KEPT)
     hashed_maps: "OrderedDict[str, RoadMap]" = field(default_factory=OrderedDict)  # map_hash -> map, newest last
     camera_tracker: CameraTracker = field(default_factory=CameraTracker)
+    history: HistoryBuffer = field(default_factory=HistoryBuffer)  # past scenes of this episode (server.history)
     controller_memory: ControllerMemory = field(default_factory=ControllerMemory)
     steps: int = 0
     errors: int = 0
@@ -51,6 +53,7 @@ class WorldState:
         """A new map starts an episode: the controller and the tracker forget the previous one."""
         self.controller_memory = ControllerMemory()
         self.camera_tracker = CameraTracker()
+        self.history = HistoryBuffer()
         self.road_maps[episode_id] = road_map
         for old in sorted(self.road_maps)[:-MAPS_KEPT]:
             del self.road_maps[old]

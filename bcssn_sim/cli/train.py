@@ -71,7 +71,10 @@ def _datasets(config: TrainConfig, train_path: Path, val_path: Path) -> tuple[An
     from model.training.regimes import window_steps
 
     steps = window_steps(config.regime, config.unroll_steps)
-    return VectorUnrollDataset(train_path, steps), VectorUnrollDataset(val_path, steps)
+    history = config.agent_history
+    return VectorUnrollDataset(train_path, steps, agent_history=history), VectorUnrollDataset(
+        val_path, steps, agent_history=history
+    )
 
 
 def _train_config(args: argparse.Namespace) -> TrainConfig:
@@ -113,6 +116,9 @@ def _run_dagger(config: TrainConfig, args: argparse.Namespace) -> int:
 
     if config.regime is not None:
         print(f"bcssn-sim train: --dagger-rounds is for the raster networks, not {config.network} ({config.regime})")
+        return 2
+    if config.history_frames:  # the in-process collection loop (world.loop) keeps no history of the episode
+        print("bcssn-sim train: --dagger-rounds does not collect with --history-frames yet (no history in its loop)")
         return 2
     collect = mock_world_collector(args.dagger_episodes, args.dagger_seed, args.dagger_label_every)
     state = run_dagger(config, [args.data], args.val, args.dagger_rounds, collect)

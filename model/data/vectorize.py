@@ -7,10 +7,13 @@ torch (``model.networks.vectorized.ego_frame_features``), because the Urban Driv
 differentiably and needs the features as a function of its pose.
 
 - Agents: the ``MAX_AGENTS`` nearest within ``RADIUS_M`` of the selection centre, each a history of
-  ``POINTS_PER_POLYLINE`` poses 0.1 s apart, back-extrapolated at constant velocity from the current
-  state. A SceneFrame carries no history (the wire sends the current state and velocity only), so
-  closed loop cannot have a logged one; training uses the same extrapolation so that the network never
-  sees a history in training that it cannot have on the server.
+  ``POINTS_PER_POLYLINE`` poses 0.1 s apart, current first. Given the past frames (``history``: the zarr's in
+  training, l5kit's sampling rule at scene starts; the world's observed scenes on the server,
+  ``server.history``), each point is the agent's observed state in that frame (matched by track id: position,
+  heading, velocity), with point mask 0 where the agent was not observed (the frame does not exist, or the
+  agent was not in it), as l5kit's vectorizer gives ``history_availabilities``. Without them (checkpoints
+  trained before observed histories, ``AGENT_HISTORIES``) the history is back-extrapolated at constant
+  velocity from the current state.
 - Map: lane centrelines, left and right boundaries and crosswalks resampled every
   ``MAP_POINT_SPACING_M`` and cut into segments of ``POINTS_PER_POLYLINE`` points; the ``MAX_MAP``
   segments nearest to the centre (within ``RADIUS_M``). Direction is the polyline's tangent, velocity 0.
@@ -18,6 +21,7 @@ differentiably and needs the features as a function of its pose.
 Padding rows and points are zero with mask 0.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, TypeVar
 
@@ -39,6 +43,8 @@ POLYLINE_TYPES: tuple[str, ...] = ("ego", *AGENT_CLASSES, *MAP_TYPES)
 POINT_DIMS = 6  # x_m, y_m, dir_x, dir_y, vx_mps, vy_mps
 STATIC_DIMS = len(POLYLINE_TYPES) + 2  # type one-hot, length_m, width_m
 NUM_POLYLINES = MAX_AGENTS + MAX_MAP  # without the ego, which is built from its (possibly simulated) pose
+# How the agents' histories are made: the past frames' observed states, or (before those) constant velocity.
+AGENT_HISTORIES: tuple[str, ...] = ("observed", "constant-velocity")
 
 ArrayT = TypeVar("ArrayT", np.ndarray, "torch.Tensor")  # the history formula serves both
 
@@ -140,10 +146,43 @@ def _nearest(distances_m: np.ndarray, limit: int) -> np.ndarray:
     return inside[np.argsort(distances_m[inside], kind="stable")[:limit]]
 
 
+def observed_agent_history(
+    scene: SceneFrame, agents: np.ndarray, history: Sequence[SceneFrame | None]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The observed states of ``scene``'s agents ``agents`` (indices) in the scene and its past frames
+    ``history`` (newest first, None: not observed; at most P - 1, missing ones not observed): (A, P, 2) world
+    positions, (A, P) yaws, (A, P, 2) velocities, (A, P) float32 1 where the agent was in that frame."""
+    count = len(agents)
+    xy = np.zeros((count, POINTS_PER_POLYLINE, 2))
+    yaw = np.zeros((count, POINTS_PER_POLYLINE))
+    velocity = np.zeros((count, POINTS_PER_POLYLINE, 2))
+    seen = np.zeros((count, POINTS_PER_POLYLINE), dtype=np.float32)
+    ids = scene.agents_track_id[agents]
+    for j, frame in enumerate([scene, *history[: POINTS_PER_POLYLINE - 1]]):
+        if frame is None or len(frame.agents_track_id) == 0:
+            continue
+        order = np.argsort(frame.agents_track_id, kind="stable")
+        sorted_ids = frame.agents_track_id[order]
+        at = np.minimum(np.searchsorted(sorted_ids, ids), len(sorted_ids) - 1)
+        found = sorted_ids[at] == ids
+        rows = order[at[found]]
+        xy[found, j] = frame.agents_xy_m[rows]
+        yaw[found, j] = frame.agents_yaw_rad[rows]
+        velocity[found, j] = frame.agents_velocity_mps[rows]
+        seen[found, j] = 1.0
+    return xy, yaw, velocity, seen
+
+
 def world_polylines(
-    scene: SceneFrame, road_map: RoadMap, anchor_xy_m: np.ndarray, center_xy_m: np.ndarray | None = None
+    scene: SceneFrame,
+    road_map: RoadMap,
+    anchor_xy_m: np.ndarray,
+    center_xy_m: np.ndarray | None = None,
+    history: Sequence[SceneFrame | None] | None = None,
 ) -> WorldPolylines:
-    """The agents and map around ``center_xy_m`` (default: the scene's ego), translated by ``-anchor_xy_m``."""
+    """The agents and map around ``center_xy_m`` (default: the scene's ego), translated by ``-anchor_xy_m``;
+    the agents' histories observed in ``history`` (the past frames, newest first), or at constant velocity
+    when it is None (see the module docstring)."""
     center = scene.ego_xy_m if center_xy_m is None else center_xy_m
     anchor = np.asarray(anchor_xy_m, dtype=np.float64)
     points = np.zeros((NUM_POLYLINES, POINTS_PER_POLYLINE, POINT_DIMS), dtype=np.float64)
@@ -152,13 +191,19 @@ def world_polylines(
 
     agents = _nearest(np.linalg.norm(scene.agents_xy_m - center, axis=1), MAX_AGENTS)
     count = len(agents)
-    velocity = scene.agents_velocity_mps[agents]
-    yaw = scene.agents_yaw_rad[agents]
-    points[:count, :, :2] = constant_velocity_history(scene.agents_xy_m[agents] - anchor, velocity, history_offsets_s())
-    points[:count, :, 2] = np.cos(yaw)[:, None]
-    points[:count, :, 3] = np.sin(yaw)[:, None]
-    points[:count, :, 4:] = velocity[:, None, :]
-    mask[:count] = 1.0
+    if history is None:
+        velocity = scene.agents_velocity_mps[agents][:, None, :].repeat(POINTS_PER_POLYLINE, axis=1)
+        yaw = scene.agents_yaw_rad[agents][:, None].repeat(POINTS_PER_POLYLINE, axis=1)
+        anchored = constant_velocity_history(scene.agents_xy_m[agents] - anchor, velocity[:, 0], history_offsets_s())
+        mask[:count] = 1.0
+    else:
+        xy, yaw, velocity, mask[:count] = observed_agent_history(scene, agents, history)
+        anchored = xy - anchor
+    points[:count, :, :2] = anchored
+    points[:count, :, 2] = np.cos(yaw)
+    points[:count, :, 3] = np.sin(yaw)
+    points[:count, :, 4:] = velocity
+    points[:count] *= mask[:count, :, None]  # points not observed stay exactly zero
     for row, (agent_class, extent) in enumerate(
         zip(scene.agents_class[agents], scene.agents_extent_m[agents], strict=True)
     ):

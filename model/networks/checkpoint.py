@@ -69,10 +69,12 @@ def save_checkpoint(
     network: str,
     metadata: Mapping[str, Any],
     raster_config: RasterConfig = DEFAULT_CONFIG,
+    input_extra: Mapping[str, Any] | None = None,
 ) -> None:
     """Weights to ``path`` (.safetensors), then name + config + input and output descriptions + ``metadata`` to
     ``path``.json. The input is the network's own ``input_spec`` (the vectorized network's polylines), else the
-    rasters of ``raster_config`` it was trained on.
+    rasters of ``raster_config`` it was trained on, with ``input_extra`` (what the run chose of the input, e.g.
+    the vectorized network's ``agent_history``).
 
     The JSON is written second: a JSON present means its weights are complete.
     """
@@ -83,7 +85,7 @@ def save_checkpoint(
         "format": CHECKPOINT_FORMAT,
         "network": network,
         "network_config": cast(NetworkConfig, net.config).model_dump(mode="json"),
-        "input": getattr(net, "input_spec", None) or raster_input_spec(raster_config),
+        "input": {**(getattr(net, "input_spec", None) or raster_input_spec(raster_config)), **(input_extra or {})},
         "output": OUTPUT_SPEC,
         "torch_version": torch.__version__,
         **metadata,

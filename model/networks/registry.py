@@ -3,10 +3,13 @@ JSON (name + config) is enough to rebuild it."""
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from pydantic import BaseModel, ConfigDict
 from torch import nn
+
+if TYPE_CHECKING:
+    from model.raster import RasterConfig
 
 ModuleT = TypeVar("ModuleT", bound=type[nn.Module])
 
@@ -61,3 +64,21 @@ def create_network(name: str, **overrides: Any) -> nn.Module:
     """Build network ``name``, freshly initialised; ``overrides`` replace fields of its default config.
     ``model.networks.create_model`` builds through here and also loads a checkpoint's weights."""
     return _entry(name).build(network_config(name, **overrides))
+
+
+def raster_input_overrides(name: str, raster: "RasterConfig") -> dict[str, Any]:
+    """The config fields that make network ``name`` read the rasters of ``raster``: its input channels, and
+    BCSSN's BIFR sub-graphs (the agents of every frame, the ego of every frame, the map). Empty for a network
+    without a raster input (the vectorized one)."""
+    fields = _entry(name).config_cls.model_fields
+    frames = raster.history_num_frames + 1
+    overrides: dict[str, Any] = {}
+    if "in_channels" in fields:
+        overrides["in_channels"] = raster.num_channels
+    if "channel_groups" in fields:
+        overrides["channel_groups"] = (
+            tuple(range(frames)),
+            tuple(range(frames, 2 * frames)),
+            tuple(range(2 * frames, raster.num_channels)),
+        )
+    return overrides

@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from model.data.vectorize import (
+    AGENT_HISTORIES,
     HISTORY_DT_S,
     MAP_POINT_SPACING_M,
     MAX_AGENTS,
@@ -105,11 +106,18 @@ def ego_frame_features(
 
 
 def scene_inputs(
-    scenes: Sequence[SceneFrame], road_maps: Sequence[RoadMap], device: torch.device | str = "cpu"
+    scenes: Sequence[SceneFrame],
+    road_maps: Sequence[RoadMap],
+    device: torch.device | str = "cpu",
+    histories: Sequence[Sequence[SceneFrame | None]] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The network's inputs for a batch of scenes as the server has them (each anchored at its own ego)."""
+    """The network's inputs for a batch of scenes as the server has them (each anchored at its own ego); the
+    agents' histories observed in ``histories`` (each scene's past frames, newest first), else at constant
+    velocity."""
+    pasts: Sequence[Sequence[SceneFrame | None] | None] = [None] * len(scenes) if histories is None else histories
     polylines = [
-        world_polylines(scene, road_map, scene.ego_xy_m) for scene, road_map in zip(scenes, road_maps, strict=True)
+        world_polylines(scene, road_map, scene.ego_xy_m, history=past)
+        for scene, road_map, past in zip(scenes, road_maps, pasts, strict=True)
     ]
 
     def stacked(values: list[np.ndarray]) -> torch.Tensor:
@@ -180,6 +188,15 @@ VECTOR_INPUT_SETTINGS: dict[str, Any] = {
     "map_point_spacing_m": MAP_POINT_SPACING_M,
     "history_dt_s": HISTORY_DT_S,
 }
+
+
+def agent_history_of(spec: Mapping[str, Any], origin: str) -> str:
+    """How the checkpoint's agents' histories were made (its JSON's ``input``): "observed" (past frames) or
+    "constant-velocity" (what every checkpoint written before it was recorded was trained on)."""
+    history = spec.get("agent_history", "constant-velocity")
+    if history not in AGENT_HISTORIES:
+        raise ValueError(f"{origin}: agent_history {history!r}, this code builds {', '.join(AGENT_HISTORIES)}")
+    return str(history)
 
 
 def check_vector_input(spec: Mapping[str, Any], origin: str) -> None:

@@ -12,7 +12,10 @@ A planner is any object with
   written against. Another major version is refused when the planner is built; minor ones are accepted;
 - ``raster_config: model.raster.RasterConfig`` — optional (API 1.2): the geometry and style of the rasters the
   planner reads (a network's is in its checkpoint, e.g. ``RasterConfig(style="l5kit")`` for one trained on
-  l5kit's own drawing); ``PlanningInput.raster`` is rendered so. Absent: ``model.raster.DEFAULT_CONFIG``.
+  l5kit's own drawing); ``PlanningInput.raster`` is rendered so. Absent: ``model.raster.DEFAULT_CONFIG``;
+- ``history: HistoryRequest`` — optional (API 1.3): how many past frames the planner reads and how far apart
+  (in 0.1 s history steps); ``PlanningInput.history`` holds them. Absent: a raster planner gets its
+  ``raster_config``'s history (``history_num_frames``, ``history_step_size``), any other planner none.
 
 Frames and units of the input: ``PlanningInput.scene`` (model.scene.SceneFrame) and ``road_map``
 (model.scene.RoadMap) are in the planner world frame (x forward at the origin, y left, z up; metres,
@@ -21,7 +24,11 @@ channels [agents, ego, map R, G, B] in [0, 1], HWC, 0.5 m per pixel, the ego's c
 (row, column) facing right (+x), its left up; in the default style one deliberate difference from l5kit: the
 map background is black, not white (model.raster has the exact pixel formula and the l5kit style).
 ``PlanningInput.vehicle`` (API 1.1) is the ego vehicle of the world's hello
-(unity_protocol.messages.VehicleParams), or None offline.
+(unity_protocol.messages.VehicleParams), or None offline. ``PlanningInput.history`` (API 1.3) are the
+world's observed scenes of the frames asked for, newest first, None where a frame was not observed (before
+the episode's first step, or skipped): the server keeps them per world (server.history, which says how
+frames are matched in time), an episode's map and a hello start them afresh. A raster with history is
+l5kit's layout: the agents of each frame (current first), the ego of each, then the map (model.raster).
 
 Batching is part of the interface because the server plans all worlds whose observations arrived
 together in one call (one forward pass for a network). The server calls ``plan`` from one thread at
@@ -43,23 +50,42 @@ from unity_protocol.messages import VehicleParams
 if TYPE_CHECKING:
     from model.raster import RasterConfig
 
-PLANNER_API_VERSION = "1.2.0"
+PLANNER_API_VERSION = "1.3.0"
 """Semver of this interface. MAJOR changes break plug-ins (they are refused); MINOR ones only add."""
 
 
 @dataclass(frozen=True)
-class PlanningInput:
-    """One world's request: the scene, its map, a raster when the planner needs one, and the world's vehicle.
+class HistoryRequest:
+    """The past a planner reads (API 1.3): ``num_frames`` frames, ``step_size`` 0.1 s history steps apart."""
 
-    ``raster`` is (224, 224, 5) float32 in [0, 1] (see model.raster), rendered by the caller with the same code
-    as training data in the planner's ``raster_config``, or sent pre-rendered by the world. ``vehicle`` is the
-    ego vehicle the world announced in its hello (API 1.1); None where no world announced one (offline use).
+    num_frames: int = 0
+    step_size: int = 1
+
+    def __post_init__(self) -> None:
+        if self.num_frames < 0 or self.step_size < 1:
+            raise ValueError(f"history of {self.num_frames} frames every {self.step_size} steps: need >= 0 and >= 1")
+
+
+NO_HISTORY = HistoryRequest()
+
+
+@dataclass(frozen=True)
+class PlanningInput:
+    """One world's request: the scene, its map, a raster when the planner needs one, the world's vehicle and
+    the past frames the planner asked for.
+
+    ``raster`` is (224, 224, C) float32 in [0, 1] (see model.raster; C = 5 without history), rendered by the
+    caller with the same code as training data in the planner's ``raster_config``, or sent pre-rendered by the
+    world. ``vehicle`` is the ego vehicle the world announced in its hello (API 1.1); None where no world
+    announced one (offline use). ``history`` (API 1.3): the ``planner_history`` frames before ``scene``, newest
+    first, None for a frame not observed; empty for a planner that asks for none (or offline, no past known).
     """
 
     scene: SceneFrame
     road_map: RoadMap
     raster: np.ndarray | None = None
     vehicle: VehicleParams | None = None
+    history: tuple[SceneFrame | None, ...] = ()
 
 
 @runtime_checkable
@@ -97,16 +123,38 @@ def planning_input(
     road_map: RoadMap,
     raster: np.ndarray | None = None,
     vehicle: VehicleParams | None = None,
+    history: tuple[SceneFrame | None, ...] = (),
 ) -> PlanningInput:
-    """``planner``'s request for ``scene`` by a world driving ``vehicle``: the world's ``raster`` when it sent
-    one, else one rendered here with the training data's code (model.raster) in the planner's
-    ``planner_raster_config`` if the planner needs it, its map channels cut out of the map drawn once per map
-    (within the tolerance tests/test_raster.py sets)."""
-    if raster is None and planner.needs_raster:
-        from model.raster import rasterize  # torch-free, but only raster planners pay its import
+    """``planner``'s request for ``scene`` by a world driving ``vehicle``, after the ``history`` frames (newest
+    first, as ``planner_history`` asks for them): the world's ``raster`` when it sent one of the planner's
+    channels, else one rendered here with the training data's code (model.raster) in the planner's
+    ``planner_raster_config`` if the planner needs it, its past frames from ``history``, its map channels cut
+    out of the map drawn once per map (within the tolerance tests/test_raster.py sets)."""
+    if planner.needs_raster:
+        config = planner_raster_config(planner)
+        # a world's raster is history 0 (the wire's shape): a planner that reads history gets one drawn here
+        if raster is None or raster.shape[-1] != config.num_channels:
+            from model.raster import rasterize  # torch-free, but only raster planners pay its import
 
-        raster = rasterize(scene, road_map, planner_raster_config(planner), cut_from_layer=True)
-    return PlanningInput(scene=scene, road_map=road_map, raster=raster, vehicle=vehicle)
+            raster = rasterize(scene, road_map, config, cut_from_layer=True, history=history)
+    return PlanningInput(scene=scene, road_map=road_map, raster=raster, vehicle=vehicle, history=history)
+
+
+def planner_history(planner: object) -> HistoryRequest:
+    """The past ``planner`` reads: its ``history`` (API 1.3), else its raster's, else none. A raster planner
+    that declares another history than its raster draws is refused (its raster could not be drawn)."""
+    declared = getattr(planner, "history", None)
+    if declared is not None and not isinstance(declared, HistoryRequest):
+        raise TypeError(f"planner {getattr(planner, 'name', planner)!r}: history is no HistoryRequest")
+    if not getattr(planner, "needs_raster", False):
+        return declared or NO_HISTORY
+    raster = planner_raster_config(planner)
+    drawn = HistoryRequest(raster.history_num_frames, raster.history_step_size)
+    if declared is not None and declared != drawn:
+        raise TypeError(
+            f"planner {getattr(planner, 'name', planner)!r}: history {declared} but its raster_config draws {drawn}"
+        )
+    return drawn
 
 
 def planner_raster_config(planner: object) -> "RasterConfig":

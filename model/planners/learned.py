@@ -7,8 +7,8 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from model.files import checkpoint_config_path
-from model.planners.base import TRAJECTORY_STEPS, PlanningInput
-from model.planners.onnx import Forward, onnx_forward, stacked_rasters
+from model.planners.base import NO_HISTORY, TRAJECTORY_STEPS, HistoryRequest, PlanningInput
+from model.planners.onnx import Forward, input_shape, onnx_forward, stacked_rasters
 from model.planners.runtime import DEFAULT_RUNTIME, PlannerRuntime, check_device_name
 
 if TYPE_CHECKING:  # torch is imported when a planner is built, so importing this module stays cheap
@@ -67,7 +67,8 @@ class NetworkPlanner:
             self.raster_config = info.raster_config()
             self._plan = _raster_plan(model, info, path, backend, runtime)
         else:
-            self._plan = _scene_plan(model, info, path, backend, runtime)
+            self.history = _scene_history(info)
+            self._plan = _scene_plan(model, info, path, backend, runtime, observed=self.history.num_frames > 0)
         self.name = info.network
         self.checkpoint = path
         self.backend = backend
@@ -107,25 +108,42 @@ def _set_torch_threads(runtime: PlannerRuntime) -> None:
 def _raster_plan(
     model: "nn.Module", info: "CheckpointInfo", checkpoint: Path, backend: Backend, runtime: PlannerRuntime
 ) -> "SceneForward":
+    config = info.raster_config()
     if backend == "onnxruntime":
         path = _cached_export(model, info, checkpoint, runtime)
-        forward = onnx_forward(path, runtime.threads, runtime.micro_batch, runtime.spinning)
+        forward = onnx_forward(path, runtime.threads, runtime.micro_batch, runtime.spinning, input_shape(config))
     else:
         forward = _torch_forward(model, runtime)
-    return lambda batch: forward(stacked_rasters(batch, NetworkPlanner.__name__))
+    return lambda batch: forward(stacked_rasters(batch, NetworkPlanner.__name__, config))
+
+
+def _scene_history(info: "CheckpointInfo") -> HistoryRequest:
+    """The past a vectorized checkpoint reads: one frame per history point if it was trained on observed agent
+    histories, none if on constant-velocity ones."""
+    from model.data.vectorize import POINTS_PER_POLYLINE
+    from model.networks.vectorized import agent_history_of
+
+    observed = agent_history_of(info.metadata.get("input", {}), info.origin) == "observed"
+    return HistoryRequest(POINTS_PER_POLYLINE - 1, 1) if observed else NO_HISTORY
 
 
 def _scene_plan(
-    model: "nn.Module", info: "CheckpointInfo", checkpoint: Path, backend: Backend, runtime: PlannerRuntime
+    model: "nn.Module",
+    info: "CheckpointInfo",
+    checkpoint: Path,
+    backend: Backend,
+    runtime: PlannerRuntime,
+    observed: bool,
 ) -> "SceneForward":
     from model.networks.vectorized import check_vector_input
     from model.planners.vectorized import onnx_scene_forward, torch_scene_forward
 
     check_vector_input(info.metadata.get("input", {}), info.origin)
     if backend == "onnxruntime":
-        return onnx_scene_forward(_cached_export(model, info, checkpoint, runtime), runtime.threads, runtime.spinning)
+        path = _cached_export(model, info, checkpoint, runtime)
+        return onnx_scene_forward(path, runtime.threads, runtime.spinning, observed)
     _set_torch_threads(runtime)
-    return torch_scene_forward(model)
+    return torch_scene_forward(model, observed)
 
 
 def _cached_export(model: "nn.Module", info: "CheckpointInfo", checkpoint: Path, runtime: PlannerRuntime) -> Path:

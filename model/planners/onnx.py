@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 
 Forward = Callable[[np.ndarray], np.ndarray]  # (B, H, W, C) float32 rasters -> (B, 12, 3)
 
-INPUT_SHAPE = (RASTER_SHAPE[2], RASTER_SHAPE[0], RASTER_SHAPE[1])  # C, H, W after the batch
+INPUT_SHAPE = (RASTER_SHAPE[2], RASTER_SHAPE[0], RASTER_SHAPE[1])  # C, H, W after the batch (history 0)
 OUTPUT_SHAPES = ((TRAJECTORY_STEPS * 3,), (TRAJECTORY_STEPS, 3))  # after the batch
 FLOAT32 = "tensor(float)"
 
@@ -50,8 +50,16 @@ class OnnxSignature:
     fixed_batch: int | None  # None: the batch dimension is symbolic (any batch in one run)
 
 
-def signature_of(session: "onnxruntime.InferenceSession", path: Path) -> OnnxSignature:
-    """The model's names and batch if its inputs and outputs have the raster planner signature."""
+def input_shape(config: RasterConfig) -> tuple[int, int, int]:
+    """C, H, W of the rasters of ``config`` after the batch (``INPUT_SHAPE`` without history)."""
+    return (config.num_channels, config.size_px, config.size_px)
+
+
+def signature_of(
+    session: "onnxruntime.InferenceSession", path: Path, shape: tuple[int, int, int] = INPUT_SHAPE
+) -> OnnxSignature:
+    """The model's names and batch if its inputs and outputs have the raster planner signature (input ``shape``
+    after the batch: C, H, W)."""
     inputs, outputs = session.get_inputs(), session.get_outputs()
     problems = []
     if len(inputs) != 1:
@@ -59,14 +67,14 @@ def signature_of(session: "onnxruntime.InferenceSession", path: Path) -> OnnxSig
     if len(outputs) != 1:
         problems.append(f"{len(outputs)} outputs {[o.name for o in outputs]}, expected 1")
     if not problems:
-        problems += _tensor_problems("input", inputs[0], (INPUT_SHAPE,))
+        problems += _tensor_problems("input", inputs[0], (shape,))
         problems += _tensor_problems("output", outputs[0], OUTPUT_SHAPES)
         batches = {d for d in (inputs[0].shape[0], outputs[0].shape[0]) if isinstance(d, int)}
         if len(batches) > 1:
             problems.append(f"input batch {inputs[0].shape[0]} but output batch {outputs[0].shape[0]}")
     if problems:
         raise OnnxSignatureError(
-            f"{path} is not an l5kit raster planner (float32 N x {' x '.join(map(str, INPUT_SHAPE))} "
+            f"{path} is not an l5kit raster planner (float32 N x {' x '.join(map(str, shape))} "
             f"in, N x 36 or N x 12 x 3 out): " + "; ".join(problems)
         )
     batch = inputs[0].shape[0]
@@ -100,18 +108,27 @@ def cpu_session_options(threads: int | None, spinning: bool = True) -> "onnxrunt
 
 
 def onnx_forward(
-    path: Path | str, threads: int | None = None, micro_batch: int | None = None, spinning: bool = True
+    path: Path | str,
+    threads: int | None = None,
+    micro_batch: int | None = None,
+    spinning: bool = True,
+    shape: tuple[int, int, int] = INPUT_SHAPE,
 ) -> Forward:
     """A checked ONNX Runtime session on the CPU as a forward function of NHWC raster batches; ``threads``:
     intra-op threads (None: ONNX Runtime's default, all cores); ``micro_batch``: run a batch in chunks of at
     most this many rasters (None: whole); ``spinning``: see ``cpu_session_options``. A model with a fixed batch
-    size runs in chunks of that size, the last one zero-padded."""
-    return session_forward(cpu_session(path, threads, spinning), Path(path), micro_batch)
+    size runs in chunks of that size, the last one zero-padded; ``shape``: C, H, W of its input rasters."""
+    return session_forward(cpu_session(path, threads, spinning), Path(path), micro_batch, shape)
 
 
-def session_forward(session: "onnxruntime.InferenceSession", path: Path, micro_batch: int | None) -> Forward:
+def session_forward(
+    session: "onnxruntime.InferenceSession",
+    path: Path,
+    micro_batch: int | None,
+    shape: tuple[int, int, int] = INPUT_SHAPE,
+) -> Forward:
     """``onnx_forward`` of a session already made (``cpu_session``) of the model at ``path``."""
-    signature = signature_of(session, path)
+    signature = signature_of(session, path, shape)
     chunk = signature.fixed_batch or micro_batch
 
     def run(images: np.ndarray) -> np.ndarray:
@@ -161,13 +178,14 @@ def onnx_raster_config(session: "onnxruntime.InferenceSession", path: Path) -> R
     return raster_config_from_spec(spec, str(path))
 
 
-def stacked_rasters(batch: list[PlanningInput], planner: str) -> np.ndarray:
-    """(B, 224, 224, 5) float32: the batch's rasters, each checked for presence and shape."""
+def stacked_rasters(batch: list[PlanningInput], planner: str, config: RasterConfig) -> np.ndarray:
+    """(B, H, W, C) float32: the batch's rasters, each checked for presence and for ``config``'s shape."""
+    shape = (config.size_px, config.size_px, config.num_channels)
     for index, item in enumerate(batch):
         if item.raster is None:
             raise ValueError(f"batch[{index}]: {planner} needs a raster, got None")
-        if item.raster.shape != RASTER_SHAPE:
-            raise ValueError(f"batch[{index}]: raster shape {item.raster.shape}, expected {RASTER_SHAPE}")
+        if item.raster.shape != shape:
+            raise ValueError(f"batch[{index}]: raster shape {item.raster.shape}, expected {shape}")
     return np.stack([np.asarray(item.raster, dtype=np.float32) for item in batch])
 
 
@@ -185,12 +203,13 @@ class OnnxRasterPlanner:
     def __init__(self, path: Path | str, runtime: PlannerRuntime = DEFAULT_RUNTIME) -> None:
         self.path = Path(path)
         session = cpu_session(self.path, runtime.threads, runtime.spinning)
-        self._forward = session_forward(session, self.path, runtime.micro_batch)
         self.raster_config = onnx_raster_config(session, self.path)
+        self._forward = session_forward(session, self.path, runtime.micro_batch, input_shape(self.raster_config))
         self.name = f"onnx:{self.path.stem}"
 
     def plan(self, batch: list[PlanningInput]) -> np.ndarray:
         """(B, 12, 3) float64 x_m, y_m, yaw_rad at t = 0.1 .. 1.2 s in each ego frame."""
         if not batch:
             return np.zeros((0, TRAJECTORY_STEPS, 3))
-        return np.asarray(self._forward(stacked_rasters(batch, type(self).__name__)), dtype=np.float64)
+        rasters = stacked_rasters(batch, type(self).__name__, self.raster_config)
+        return np.asarray(self._forward(rasters), dtype=np.float64)

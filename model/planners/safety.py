@@ -34,7 +34,14 @@ from typing import Literal
 import numpy as np
 
 from dynamics.forces import GRAVITY_MPS2, rolling_resistance_n
-from model.planners.base import TRAJECTORY_DT_S, TRAJECTORY_STEPS, Planner, PlanningInput, planner_raster_config
+from model.planners.base import (
+    TRAJECTORY_DT_S,
+    TRAJECTORY_STEPS,
+    Planner,
+    PlanningInput,
+    planner_history,
+    planner_raster_config,
+)
 from model.planners.expert import ExpertPlanner, escape_advance_m
 from model.planners.prediction import Prediction, along_route, constant_velocity, lane_following_idm
 from model.scene import SceneFrame, ego_to_world
@@ -113,6 +120,7 @@ class SafetyLayer:
         self.name = name or f"{inner.name}+safety"
         self.needs_raster = inner.needs_raster
         self.raster_config = planner_raster_config(inner)  # the inner planner reads the rasters
+        self.history = planner_history(inner)  # and the past
         self.fallback = ExpertPlanner()
         self.last_decisions: list[SafetyDecision] = []
 

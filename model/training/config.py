@@ -13,6 +13,8 @@ Regime = Literal["bc", "bc-perturb", "ms-prediction", "urban-driver"]
 REGIMES: tuple[str, ...] = get_args(Regime)
 # model.raster's style names (model.raster.RasterStyleName; tests/test_checkpoint_input.py keeps the two equal).
 RasterStyle = Literal["bcssn", "l5kit"]
+# model.data.vectorize.AGENT_HISTORIES
+AgentHistory = Literal["observed", "constant-velocity"]
 
 
 class TrainConfig(BaseModel):
@@ -62,11 +64,30 @@ class TrainConfig(BaseModel):
         "it and its planners render the same",
     )
 
+    history_frames: int = Field(
+        0,
+        ge=0,
+        le=50,
+        description="past frames the raster networks' rasters draw besides the current one (l5kit's "
+        "history_num_frames; model.raster); the checkpoint records it and the server gives its planner that history",
+    )
+    history_step: int = Field(
+        1, ge=1, le=10, description="0.1 s frames between two history frames (l5kit's history_step_size)"
+    )
+    agent_history: AgentHistory = Field(
+        "observed",
+        description="the vectorized network's agent histories: observed (their logged past states, masked where "
+        "not observed; the server gives the world's) or constant-velocity (extrapolated from the present, as "
+        "checkpoints before observed histories were trained)",
+    )
+
     def raster_config(self) -> "RasterConfig":
         """The rasters a raster network of this run is trained on (and its checkpoint records)."""
         from model.raster import RasterConfig
 
-        return RasterConfig(style=self.raster_style)
+        return RasterConfig(
+            style=self.raster_style, history_num_frames=self.history_frames, history_step_size=self.history_step
+        )
 
     @model_validator(mode="after")
     def _regime_only_for_vectorized(self) -> "TrainConfig":

@@ -26,6 +26,7 @@ from tqdm import tqdm
 from model.files import atomic_write
 from model.networks import create_model
 from model.networks.checkpoint import save_checkpoint, unwrap
+from model.networks.registry import raster_input_overrides
 from model.training.checkpoint import load_state, save_state
 from model.training.config import TrainConfig
 from model.training.distributed import Runtime, finish, init_runtime, max_across, shutdown, sum_across
@@ -121,14 +122,23 @@ class _Run:
         torch.manual_seed(config.seed)
         self.train_set = seeded_subset(train_set, config.max_samples, config.seed)
         # From init_checkpoint's weights when given (DAgger's rounds); a resume below replaces them by its own.
-        self.net = create_model(config.network, config.init_checkpoint, **config.network_overrides).to(runtime.device)
         self.raster_config = config.raster_config()
+        # the input layer is the rasters' (history: more channels); explicit overrides win
+        overrides = {**raster_input_overrides(config.network, self.raster_config), **config.network_overrides}
+        self.net = create_model(config.network, config.init_checkpoint, **overrides).to(runtime.device)
         for role, dataset in (("training", train_set), ("validation", val_set)):
             drawn = getattr(dataset, "raster_config", None)  # EgoPlanningDataset's; synthetic sets have none
+            history = getattr(dataset, "agent_history", config.agent_history)  # VectorUnrollDataset's
+            if history != config.agent_history:
+                raise ValueError(
+                    f"the {role} set's agent histories are {history}, the run's {config.agent_history}: the "
+                    "checkpoint would describe polylines it was not trained on"
+                )
             if drawn is not None and drawn != self.raster_config:
                 raise ValueError(
                     f"the {role} set's rasters are drawn as {drawn}, the run's raster style is "
-                    f"{config.raster_style!r}: the checkpoint would describe rasters it was not trained on"
+                    f"{config.raster_style!r}, its history {config.history_frames} frames every "
+                    f"{config.history_step}: the checkpoint would describe rasters it was not trained on"
                 )
         self.batch_loss = batch_loss(config)
         device_ids = [runtime.device.index] if runtime.device.type == "cuda" else None
@@ -293,7 +303,12 @@ class _Run:
         """Rank 0: best checkpoint (if improved), then resume state, then the log line."""
         if improved:
             save_checkpoint(
-                self.out_dir / BEST_NAME, self.net, self.config.network, self._metadata(record), self.raster_config
+                self.out_dir / BEST_NAME,
+                self.net,
+                self.config.network,
+                self._metadata(record),
+                self.raster_config,
+                None if self.config.regime is None else {"agent_history": self.config.agent_history},
             )
         save_state(self.out_dir / STATE_NAME, self._state())
         with open(self.out_dir / LOG_NAME, "a") as log:
