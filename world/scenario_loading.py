@@ -33,6 +33,8 @@ from world.scenario_sampling import CONSTANTS, EGO_NAMES, Loc, ScenarioError, fo
 ENTRY_POINT_GROUP = "bcssn_sim.scenarios"
 SCENARIO_SUFFIXES = (".yaml", ".yml", ".json")
 M = TypeVar("M", bound=BaseModel)
+# libyaml's loader where PyYAML was built with it (ten times the pure-Python one's speed), the same documents.
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 CHECKED_SEEDS = 8  # validation samples seeds 0 .. 7: what a file's numbers can draw into, within reason
 
 
@@ -66,6 +68,12 @@ def load_scenario(path: Path) -> ScenarioFile:
 
 def load_suite(path: Path) -> SuiteFile:
     return _load_model(path, SuiteFile)
+
+
+def is_suite_file(path: Path) -> bool:
+    """Whether a file reads as a suite (a mapping with ``scenarios``) rather than a scenario."""
+    data = _read(path)
+    return isinstance(data, dict) and "scenarios" in data and "name" not in data
 
 
 def check_scenario(scenario: ScenarioFile) -> list[tuple[Loc, str]]:
@@ -125,7 +133,7 @@ def _read(path: Path) -> Any:
     except OSError as exc:
         raise ScenarioFileError(path, [Problem((), f"cannot read it: {exc.strerror}")]) from None
     try:
-        return json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+        return json.loads(text) if path.suffix == ".json" else yaml.load(text, Loader=_YAML_LOADER)
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
         line = exc.lineno if isinstance(exc, json.JSONDecodeError) else _yaml_error_line(exc)
         raise ScenarioFileError(
@@ -195,7 +203,7 @@ def _shown(value: Any) -> str:
 def _node_tree(path: Path) -> yaml.Node | None:
     """The file's YAML node tree, for line numbers (JSON is YAML enough for this); None if it does not compose."""
     try:
-        return yaml.compose(path.read_text(), Loader=yaml.SafeLoader)
+        return yaml.compose(path.read_text(), Loader=_YAML_LOADER)
     except (OSError, yaml.YAMLError):
         return None
 

@@ -12,7 +12,7 @@ A process has one active catalogue (``use_catalogue``; the built-ins until a run
 arguments as the run that started it, so a file's scenario is known there by its name.
 """
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -191,9 +191,20 @@ def active_catalogue() -> Catalogue:
     return _active[0] if _active else builtin_catalogue()
 
 
-SCENARIOS: Mapping[str, ScenarioFile] = MappingProxyType(
-    {name: entry.scenario for name, entry in builtin_catalogue().entries.items()}
-)
+class _BuiltinScenarios(Mapping[str, ScenarioFile]):
+    """The built-ins by name, in suite order, read from their files on first use (not on import)."""
+
+    def __getitem__(self, name: str) -> ScenarioFile:
+        return builtin_catalogue().entries[name].scenario
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(builtin_catalogue().entries)
+
+    def __len__(self) -> int:
+        return len(builtin_catalogue().entries)
+
+
+SCENARIOS: Mapping[str, ScenarioFile] = _BuiltinScenarios()
 
 
 def make_scenario(name: str, seed: int) -> Scenario:
