@@ -16,7 +16,9 @@ HELP = "validate scenario files, show or render a seed's episode, export the sce
 
 def configure(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="scenario_command", required=True)
-    validate = sub.add_parser("validate", help="check files against the schema and the town; exit 2 if any is off")
+    validate = sub.add_parser(
+        "validate", help="check scenario (or suite) files against the schema and the town; exit 2 if any is off"
+    )
     validate.add_argument("files", nargs="+", type=Path, metavar="FILE")
     validate.set_defaults(run=_validate)
     show = sub.add_parser("show", help="the episode a seed draws of a scenario, as JSON")
@@ -33,17 +35,21 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    from world.scenario_loading import ScenarioFileError, load_scenario
+    from world.scenario_loading import ScenarioFileError, is_suite_file, load_scenario
+    from world.scenarios import run_catalogue
 
     invalid = 0
     for path in args.files:
         try:
-            scenario = load_scenario(path)
-        except ScenarioFileError as exc:
-            print(exc, file=sys.stderr)
+            if is_suite_file(path):  # a suite: its entries, and every file it names
+                what = "suite of " + ", ".join(run_catalogue((), path).suite)
+            else:
+                what = load_scenario(path).name
+        except ValueError as exc:  # ScenarioFileError, or a suite's unknown name or clash
+            print(exc if isinstance(exc, ScenarioFileError) else f"{path}: {exc}", file=sys.stderr)
             invalid += 1
             continue
-        print(f"{path}: ok ({scenario.name})")
+        print(f"{path}: ok ({what})")
     return 2 if invalid else 0
 
 
