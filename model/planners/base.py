@@ -3,7 +3,8 @@
 A planner is any object with
 
 - ``name: str`` — what the server reports (ServerInfo.planner) and what evaluation JSON is labelled with;
-- ``needs_raster: bool`` — True: every ``PlanningInput.raster`` is a (224, 224, 5) float32 array;
+- ``needs_raster: bool`` — True: every ``PlanningInput.raster`` is a (224, 224, C) float32 array (C = 5, or
+  2 (k + 1) + 3 for a ``raster_config`` with k history frames);
 - ``plan(batch: list[PlanningInput]) -> np.ndarray`` — shape (B, 12, 3), finite: row i is the plan for
   ``batch[i]``, waypoint k is the ego's pose at t = 0.1 * (k + 1) s (k = 0..11) as x_m, y_m, yaw_rad in the
   ego frame of that observation (origin at the ego's centre, x forward along its heading, y to its left,
