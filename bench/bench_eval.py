@@ -101,6 +101,13 @@ def _path_m(world) -> float:
 
 def _world_process(endpoint: str, ids: list[str], window: _Window, out: "mp.Queue") -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
+    try:
+        from bridge.pool_client import PoolClient  # noqa: F401 - a tree with pools steps its worlds as one
+    except ImportError:  # a tree from before pools (protocol 1.4): a thread per world
+        pass
+    else:
+        out.put(_pool_totals(endpoint, ids, window))
+        return
     totals: list = []
     with SharedSession([endpoint]) as session:  # as serve_worlds: one session for the process's worlds
         threads = [threading.Thread(target=_world_thread, args=(session, i, window, totals)) for i in ids]
@@ -109,6 +116,57 @@ def _world_process(endpoint: str, ids: list[str], window: _Window, out: "mp.Queu
         for thread in threads:
             thread.join()
     out.put(totals)
+
+
+def _pool_totals(endpoint: str, ids: list[str], window: _Window) -> list[tuple[int, float, int]]:
+    """The process's worlds as one pool, as ``bcssn-sim world`` runs them (``serve_pool``: a WorldPool, one
+    ObservationBatch per step): each world runs the suite's episodes from 0, as ``_world_thread``'s do."""
+    from bridge.client import WorldClient
+    from bridge.pool_client import PoolClient, connect_all
+    from unity_protocol.messages import Action, WorldHello
+    from world.pool import WorldPool
+    from world.scenarios import episode_spec
+
+    pool_id = f"{ids[0]}-pool"
+    with SharedSession([endpoint]) as session:
+        clients = [WorldClient(WorldHello(world_id=i, pool_id=pool_id), shared_session=session) for i in ids]
+        for result in connect_all(clients):
+            if isinstance(result, Exception):
+                raise result
+        pool, pool_client = WorldPool(len(ids)), PoolClient(pool_id, clients)
+        episodes, steps, metres, steady = [0] * len(ids), [0] * len(ids), [0.0] * len(ids), [0] * len(ids)
+
+        def start(k: int) -> None:
+            scenario, seed = episode_spec("all", 0, episodes[k])
+            pool.reset(k, scenario, seed, episodes[k])
+            clients[k].send_map(pool.map_message(k, ids[k]))
+
+        time.sleep(max(0.0, window.start_at - time.time()))
+        for k in range(len(ids)):
+            start(k)
+        while (now := time.time()) < window.stop_at:
+            answers = pool_client.step({k: pool.observation(k, world_id) for k, world_id in enumerate(ids)})
+            actions = {k: a for k, a in answers.items() if isinstance(a, Action)}
+            if len(actions) != len(ids):
+                raise RuntimeError(f"refused: {[a for a in answers.values() if not isinstance(a, Action)][:2]}")
+            pool.apply(actions)
+            for k in range(len(ids)):
+                steady[k] += now >= window.steady_at  # asked after the mark: it finished inside the window
+                if pool.done(k):
+                    _add_episode(pool, k, steps, metres)
+                    episodes[k] += 1
+                    start(k)
+        for k in range(len(ids)):  # the episodes under way when the window closed, as far as they got
+            _add_episode(pool, k, steps, metres)
+        for client in clients:
+            client.close()
+    return list(zip(steps, metres, steady, strict=True))
+
+
+def _add_episode(pool, slot: int, steps: list[int], metres: list[float]) -> None:
+    metrics = pool.episode_metrics(slot)
+    steps[slot] += metrics.steps
+    metres[slot] += metrics.miles * METRES_PER_MILE
 
 
 def closed_loop(endpoint: str, worlds: int, processes: int, seconds: float, warmup_s: float, tag: str) -> dict:

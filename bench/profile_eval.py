@@ -3,6 +3,9 @@ sends the replies) and the mock worlds (one thread each, real WorldClients over 
 so that one script holds every profile. Prints the top functions of each by own time and by cumulative time.
 
     python bench/profile_eval.py --planner bcssn --worlds 4 --episodes 8 --top 25
+
+``--pool``: the worlds as one pool, as ``bcssn-sim world`` runs them (``serve_pool``: a WorldPool stepped by one
+thread, one ObservationBatch per step), instead of a thread per world.
 """
 
 import argparse
@@ -14,7 +17,14 @@ import threading
 import time
 from collections.abc import Callable
 
-from bcssn_sim.run.worlds import ClientOptions, collecting_report, range_source, serve_worlds, world_hellos
+from bcssn_sim.run.worlds import (
+    ClientOptions,
+    collecting_report,
+    range_source,
+    serve_pool,
+    serve_worlds,
+    world_hellos,
+)
 from bridge.endpoints import free_endpoint
 from model.planners.registry import make_planner
 from model.planners.runtime import PlannerRuntime
@@ -23,6 +33,7 @@ from server.server import Server
 from server.settings import ServerSettings
 from unity_protocol.messages import WorldHello
 from world.ego import DynamicEgo
+from world.pool import WorldPool
 from world.sim import MockWorld
 
 
@@ -69,6 +80,7 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--top", type=int, default=25)
     parser.add_argument("--planner-threads", type=int, default=None, help="the planner's intra-op threads")
+    parser.add_argument("--pool", action="store_true", help="the worlds as one pool (serve_pool), one thread")
     args = parser.parse_args()
     endpoint = free_endpoint()
     server_profiles: list[cProfile.Profile] = []
@@ -83,19 +95,29 @@ def main() -> int:
         profiled(lambda: send(outbox), outbox_profiles)()
 
     Outbox._run = profiled_send
-    hellos = world_hellos("profile", args.worlds, WorldHello(world_id="unset"))
+    hellos = world_hellos("profile", args.worlds, WorldHello(world_id="unset"), pool=args.pool)
     report, done, _ = collecting_report(False, args.episodes)
+    vehicle = WorldHello(world_id="x").vehicle
+    options = ClientOptions(connect=[endpoint])
     with server:
         started = time.perf_counter()
-        serve_worlds(
-            hellos,
-            ClientOptions(connect=[endpoint]),
-            lambda: MockWorld(ego_model=DynamicEgo(WorldHello(world_id="x").vehicle)),
-            "all",
-            0,
-            profiled_source(range_source(args.episodes), world_profiles),
-            report,
-        )
+        if args.pool:
+            pool = WorldPool(len(hellos), vehicle, DynamicEgo(vehicle))
+
+            def run_pool() -> None:
+                serve_pool(hellos, options, pool, "all", 0, range_source(args.episodes), report)
+
+            profiled(run_pool, world_profiles)()
+        else:
+            serve_worlds(
+                hellos,
+                options,
+                lambda: MockWorld(ego_model=DynamicEgo(vehicle)),
+                "all",
+                0,
+                profiled_source(range_source(args.episodes), world_profiles),
+                report,
+            )
         wall_s = time.perf_counter() - started
     steps = sum(m.steps for m in done)
     print(f"{args.planner}: {steps} steps in {wall_s:.1f} s ({steps / wall_s:.1f} steps/s), {args.worlds} worlds")

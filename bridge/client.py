@@ -268,10 +268,20 @@ class WorldClient:
         return error.code == ErrorCode.NO_MAP and map_sent
 
     def _query_once(self, key: str, message: Message) -> Message | None:
-        replies = self._require_session().get(key, payload=encode(message), timeout=self.query_timeout_s)
-        for reply in replies:
+        reply = self.query(key, encode(message), self.query_timeout_s)
+        return None if reply is None else decode(reply)
+
+    @property
+    def server_lost(self) -> bool:
+        """This world's server's liveliness token went (the next request finds a server again)."""
+        return self._server_lost.is_set()
+
+    def query(self, key: str, payload: bytes, timeout_s: float) -> bytes | None:
+        """One query on this world's session (a pool's batch, on its pool key): the first reply's bytes, or None
+        when none came in ``timeout_s``. No retry: the caller decides what an unanswered query means."""
+        for reply in self._require_session().get(key, payload=payload, timeout=timeout_s):
             if reply.ok is not None:
-                return decode(reply.ok.payload.to_bytes())
+                return reply.ok.payload.to_bytes()
             log.warning("world %s: error reply on %s: %s", self.world_id, key, reply.err.payload.to_bytes()[:200])
         return None
 

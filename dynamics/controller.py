@@ -93,13 +93,25 @@ def _circle_exit(px: float, py: float, dx: float, dy: float, radius: float) -> f
 def planned_speed_and_acceleration(
     waypoints_ego: NDArray[np.float64], dt_s: float, fit_s: float
 ) -> tuple[float, float]:
-    """(speed now m/s, acceleration m/s^2): a least-squares line through the segment speeds of the
-    first ``fit_s`` seconds (at least two segments), evaluated at t = 0. The speed is never negative."""
-    speeds = planned_speeds_mps(waypoints_ego, dt_s)
-    count = min(speeds.size, max(2, round(fit_s / dt_s)))
+    """(speed now m/s, acceleration m/s^2) of one plan: ``planned_speeds_and_accelerations`` of a batch of one."""
+    speeds, accelerations = planned_speeds_and_accelerations(waypoints_ego[None], dt_s, fit_s)
+    return float(speeds[0]), float(accelerations[0])
+
+
+def planned_speeds_and_accelerations(
+    waypoints_ego: NDArray[np.float64], dt_s: float, fit_s: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(B,) speeds now m/s and (B,) accelerations m/s^2 of B plans (B, N, 3): a least-squares line through each
+    plan's segment speeds of the first ``fit_s`` seconds (at least two segments), evaluated at t = 0; no speed is
+    negative. One ``np.polyfit`` for the batch (its sample times are the same for every plan): with a 2-D ``y``
+    it solves all the lines in one LAPACK call, the same numbers as a call per plan (tests/test_dynamics_controller
+    checks it), and per plan it was the controller's largest cost."""
+    path = np.concatenate([np.zeros((waypoints_ego.shape[0], 1, 2)), waypoints_ego[:, :, :2]], axis=1)
+    speeds = np.linalg.norm(np.diff(path, axis=1), axis=2) / dt_s
+    count = min(speeds.shape[1], max(2, round(fit_s / dt_s)))
     times = (np.arange(count) + 0.5) * dt_s
-    acceleration, speed_now = np.polyfit(times, speeds[:count], 1)
-    return max(float(speed_now), 0.0), float(acceleration)
+    acceleration, speed_now = np.polyfit(times, speeds[:, :count].T, 1)
+    return np.maximum(speed_now, 0.0), acceleration
 
 
 def pure_pursuit(
@@ -145,18 +157,52 @@ class TrajectoryController:
     ) -> ControlResult:
         """Controls that follow ``waypoints_ego`` (N, 3) from ``state`` for the next ``dt_s`` seconds."""
         waypoints = np.asarray(waypoints_ego, dtype=np.float64)
-        if waypoints.ndim != 2 or waypoints.shape[1] != 3 or waypoints.shape[0] < 2:
+        if waypoints.ndim != 2:
             raise ValueError(f"waypoints must be an (N >= 2, 3) array of x_m, y_m, yaw_rad, got {waypoints.shape}")
+        (result,) = self.compute_batch(waypoints[None], [state], [params], [env], dt_s, [memory])
+        return result
+
+    def compute_batch(
+        self,
+        waypoints_ego: NDArray[np.float64],
+        states: list[VehicleState],
+        params: list[VehicleParams],
+        envs: list[Environment],
+        dt_s: float,
+        memories: list[ControllerMemory],
+    ) -> list[ControlResult]:
+        """``compute`` for B vehicles at once: ``waypoints_ego`` (B, N, 3), the other arguments one per vehicle.
+        The speed fit is one call for the batch; pure pursuit and the speed loop stay scalar per vehicle (on a
+        dozen points numpy's per-call cost exceeds their arithmetic, bench/bench_controller.py)."""
+        waypoints = np.asarray(waypoints_ego, dtype=np.float64)
+        if waypoints.ndim != 3 or waypoints.shape[2] != 3 or waypoints.shape[1] < 2:
+            raise ValueError(f"waypoints must be a (B, N >= 2, 3) array of x_m, y_m, yaw_rad, got {waypoints.shape}")
+        targets, accelerations = planned_speeds_and_accelerations(waypoints, self.waypoint_dt_s, self.gains.speed_fit_s)
+        return [
+            self._control(w, state, p, env, dt_s, memory, target, acceleration)
+            for w, state, p, env, memory, target, acceleration in zip(
+                waypoints, states, params, envs, memories, targets.tolist(), accelerations.tolist(), strict=True
+            )
+        ]
+
+    def _control(
+        self,
+        waypoints: NDArray[np.float64],
+        state: VehicleState,
+        params: VehicleParams,
+        env: Environment,
+        dt_s: float,
+        memory: ControllerMemory,
+        target_mps: float,
+        planned_acceleration_mps2: float,
+    ) -> ControlResult:
         steering, curvature, point = pure_pursuit(waypoints, state, params, self.gains)
-        target, planned_acceleration = planned_speed_and_acceleration(
-            waypoints, self.waypoint_dt_s, self.gains.speed_fit_s
-        )
-        drive, brake, memory = self._speed_loop(target, planned_acceleration, state, params, env, dt_s, memory)
+        drive, brake, memory = self._speed_loop(target_mps, planned_acceleration_mps2, state, params, env, dt_s, memory)
         return ControlResult(
             controls=Controls(drive_force_n=drive, brake_force_n=brake, steering_rad=steering),
             memory=memory,
-            target_speed_mps=target,
-            target_acceleration_mps2=planned_acceleration,
+            target_speed_mps=target_mps,
+            target_acceleration_mps2=planned_acceleration_mps2,
             curvature_1pm=curvature,
             lookahead_point_ego_m=(float(point[0]), float(point[1])),
         )

@@ -12,7 +12,8 @@ import weakref
 from collections.abc import Callable
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import TypeGuard
 
 import numpy as np
@@ -20,6 +21,7 @@ import numpy as np
 from bridge.convert import scene_from_observation, trajectory_to_world, waypoints
 from dynamics import ControllerMemory, TrajectoryController, VehicleState
 from dynamics import forces as vehicle_forces
+from dynamics.controller import ControlResult
 from model.evaluation.displacement import displacement_errors
 from model.planners.base import Planner, PlanningInput, planner_history, planning_input
 from model.planners.safety import SafetyDecision, SafetyLayer
@@ -27,7 +29,7 @@ from model.scene import RoadMap, SceneFrame
 from server.history import HistoryBuffer
 from server.perception import CameraTracker
 from unity_protocol.errors import ErrorCode, ProtocolError, bounded
-from unity_protocol.messages import TRAJECTORY_DT_S, Action, Observation, SafetyVerdict, VehicleParams
+from unity_protocol.messages import TRAJECTORY_DT_S, Action, Controls, Observation, SafetyVerdict, VehicleParams
 
 
 @dataclass(frozen=True)
@@ -36,19 +38,40 @@ class StepRequest:
     road_map: RoadMap
     vehicle: VehicleParams
     controller_memory: ControllerMemory = ControllerMemory()
+    scene: SceneFrame | None = field(default=None, kw_only=True)  # a pool batch's scene, from its columns
     camera_tracker: CameraTracker | None = None  # set: plan on the camera's detections, not privileged agents
     history: HistoryBuffer | None = None  # the world's past scenes, for a planner that reads history
 
 
 @dataclass(frozen=True)
 class StepResult:
-    action: Action
+    observation: Observation
+    trajectory_ego: np.ndarray  # (12, 3) x_m, y_m, yaw_rad
+    trajectory_world: np.ndarray  # (12, 3)
+    controls: Controls
+    latency_ms: float
+    safety: SafetyVerdict | None
     scene: SceneFrame
     raster: np.ndarray | None
     forces_n: dict[str, float]
     controller_memory: ControllerMemory
     displacement_m: tuple[float, float] | None = None  # (ADE, FDE) against the reference planner's plan
     safety_checks: tuple[str, ...] = ()  # what made the safety layer replace the plan (SafetyDecision.checks)
+
+    @cached_property
+    def action(self) -> Action:
+        """The world's Action, made when asked: a pool's ActionBatch takes the arrays and needs none."""
+        obs = self.observation
+        return Action(
+            world_id=obs.world_id,
+            episode_id=obs.episode_id,
+            step=obs.step,
+            trajectory_ego=waypoints(self.trajectory_ego),
+            trajectory_world=waypoints(self.trajectory_world),
+            controls=self.controls,
+            planner_latency_ms=self.latency_ms,
+            safety=self.safety,
+        )
 
 
 class PlanningPipeline:
@@ -73,9 +96,20 @@ class PlanningPipeline:
         trajectories = self.guard.plan(inputs)
         latency_ms = (time.perf_counter() - started) * 1e3
         decisions = safety_decisions(self.planner, len(inputs))
+        states = [_vehicle_state(r.observation) for r in requests]
+        controls = self.controller.compute_batch(
+            trajectories,
+            states,
+            [r.vehicle for r in requests],
+            [r.observation.environment for r in requests],
+            TRAJECTORY_DT_S,
+            [r.controller_memory for r in requests],
+        )
         results = [
-            self._result(r, i.scene, i.raster, t, latency_ms, d)
-            for r, i, t, d in zip(requests, inputs, trajectories, decisions, strict=True)
+            self._result(r, i.scene, i.raster, t, latency_ms, d, state, control)
+            for r, i, t, d, state, control in zip(
+                requests, inputs, trajectories, decisions, states, controls, strict=True
+            )
         ]
         if self.reference is None:
             return results
@@ -89,6 +123,8 @@ class PlanningPipeline:
         return request.history.observe(scene, self.history.num_frames, self.history.step_size)
 
     def _scene(self, request: StepRequest) -> SceneFrame:
+        if request.scene is not None:
+            return request.scene
         obs = request.observation
         if request.camera_tracker is not None and obs.camera is not None:
             return scene_from_observation(obs, request.camera_tracker.agents(obs.camera, obs.sim_time_s))
@@ -102,28 +138,11 @@ class PlanningPipeline:
         trajectory: np.ndarray,
         latency_ms: float,
         decision: SafetyDecision | None,
+        state: VehicleState,
+        control: ControlResult,
     ) -> StepResult:
         obs = request.observation
-        ego = obs.ego
-        state = VehicleState.from_world_velocity(
-            ego.x_m, ego.y_m, ego.yaw_rad, ego.vx_mps, ego.vy_mps, ego.yaw_rate_radps, ego.steering_rad
-        )
-        control = self.controller.compute(
-            trajectory, state, request.vehicle, obs.environment, TRAJECTORY_DT_S, request.controller_memory
-        )
         forces = vehicle_forces(state, control.controls, request.vehicle, obs.environment)
-        action = Action(
-            world_id=obs.world_id,
-            episode_id=obs.episode_id,
-            step=obs.step,
-            trajectory_ego=waypoints(trajectory),
-            trajectory_world=waypoints(trajectory_to_world(trajectory, scene.ego_xy_m, scene.ego_yaw_rad)),
-            controls=control.controls,
-            planner_latency_ms=latency_ms,
-            safety=None
-            if decision is None
-            else SafetyVerdict(action=decision.action, reason=bounded(decision.reason, 256), ttc_s=decision.ttc_s),
-        )
         forces_n = {
             "drive": forces.drive_n,
             "brake": forces.brake_n,
@@ -132,13 +151,27 @@ class PlanningPipeline:
             "grade": forces.grade_n,
         }
         return StepResult(
-            action=action,
+            observation=obs,
+            trajectory_ego=trajectory,
+            trajectory_world=trajectory_to_world(trajectory, scene.ego_xy_m, scene.ego_yaw_rad),
+            controls=control.controls,
+            latency_ms=latency_ms,
+            safety=None
+            if decision is None
+            else SafetyVerdict(action=decision.action, reason=bounded(decision.reason, 256), ttc_s=decision.ttc_s),
             scene=scene,
             raster=raster,
             forces_n=forces_n,
             controller_memory=control.memory,
             safety_checks=() if decision is None else decision.checks,
         )
+
+
+def _vehicle_state(obs: Observation) -> VehicleState:
+    ego = obs.ego
+    return VehicleState.from_world_velocity(
+        ego.x_m, ego.y_m, ego.yaw_rad, ego.vx_mps, ego.vy_mps, ego.yaw_rate_radps, ego.steering_rad
+    )
 
 
 def has_safety_layer(planner: Planner) -> TypeGuard[SafetyLayer]:

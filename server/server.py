@@ -35,17 +35,20 @@ from bridge.convert import road_map_from_message
 from bridge.session import access_control_enabled, open_session
 from model.planners.base import Planner, planner_raster_config
 from model.raster import present_channels, rasterize
-from model.scene import RoadMap
+from model.scene import RoadMap, SceneFrame
+from server.batch import BatchReply, batch_observation, batch_scene
 from server.inbox import Inbox, InboxLimits
 from server.outbox import Outbox
 from server.pipeline import PlannerError, PlanningPipeline, StepRequest, StepResult, has_safety_layer
 from server.settings import ServerSettings
 from server.worlds import WorldRegistry, WorldState
 from unity_protocol import keys
-from unity_protocol.codec import decode, encode, map_content_hash
+from unity_protocol.codec import DecodedBatch, decode, decode_observation_batch, encode, map_content_hash
 from unity_protocol.errors import ErrorCode, ProtocolError, bounded
 from unity_protocol.messages import (
     MAX_INT32,
+    POOL_BATCH_CAPABILITY,
+    BatchObservation,
     EpisodeEnd,
     ErrorMessage,
     MapMessage,
@@ -61,7 +64,15 @@ if TYPE_CHECKING:  # rerun is imported only when a session is recorded
 
 log = logging.getLogger(__name__)
 
-CAPABILITIES = ["lockstep", "streaming", "camera-perception", "batched-planning", "server-scoped-keys", "map-reuse"]
+CAPABILITIES = [
+    "lockstep",
+    "streaming",
+    "camera-perception",
+    "batched-planning",
+    "server-scoped-keys",
+    "map-reuse",
+    POOL_BATCH_CAPABILITY,
+]
 LOAD_CAPABILITY = "load"
 """Listed when ServerInfo.worlds is the server's load; without it the field is 0 and means nothing (withheld)."""
 SWEEP_INTERVAL_S = 1.0
@@ -98,10 +109,17 @@ class _PendingStep:
 
     world_id: str
     observation: Observation
-    query: Any  # None for streaming observations: the action is put on the action key
+    query: Any  # None for streaming observations (the action is put on the action key) and a pool's batch
     key: str
     state: WorldState
     road_map: RoadMap
+    batch: BatchReply | None = None  # set: one world of a pool's batch, answered in the batch's one reply
+    slot: int = 0  # its place in the batch
+    scene: SceneFrame | None = None  # a batch world's scene, made from the batch's columns
+
+    @property
+    def streaming(self) -> bool:
+        return self.query is None and self.batch is None
 
 
 class ServerStats(BaseModel):
@@ -258,6 +276,7 @@ class Server:
         for scope in [self.server_id, *([None] if self.serves_unscoped else [])]:
             queries.update({keys.all_worlds(leaf, scope): leaf for leaf in ("hello", "map", "step", "episode")})
             puts.update({keys.all_worlds(leaf, scope): leaf for leaf in ("map", "observation")})
+        queries[keys.all_worlds("batch", self.server_id)] = "batch"  # pools speak to one server: scoped only
         if self.serves_unscoped:
             queries[keys.SERVER_INFO] = "info-unscoped"
         return [
@@ -503,7 +522,7 @@ class Server:
                 return
             self._bytes_since_trim += len(event.payload or b"")
             try:
-                pending = self._dispatch(event)
+                pendings = self._dispatch_batch(event) if event.kind == "batch" else [self._dispatch(event)]
             except ProtocolError as exc:
                 self._refuse(event, exc)
                 continue
@@ -511,10 +530,12 @@ class Server:
                 log.exception("internal error on %s", bounded(event.key, 160))
                 self._refuse(event, ProtocolError(ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}"))
                 continue
-            if pending is not None:
+            for pending in pendings:
+                if pending is None:
+                    continue
                 queued = steps.setdefault(pending.world_id, [])
-                if pending.query is None:  # streaming: the latest observation of a world wins
-                    queued[:] = [p for p in queued if p.query is not None]
+                if pending.streaming:  # streaming: the latest observation of a world wins
+                    queued[:] = [p for p in queued if not p.streaming]
                 queued.append(pending)
         self._plan([p for queued in steps.values() for p in queued])
 
@@ -532,6 +553,69 @@ class Server:
             if exc.header is None:
                 exc.header = {"body": message.model_dump(include={"episode_id", "step"})}
             raise
+
+    def _dispatch_batch(self, event: _Event) -> list[_PendingStep | None]:
+        """A pool's ObservationBatch: a step for each world that may be planned; the others refused in the reply.
+        What spoils the whole batch (framing, version, columns, pool id) is a ProtocolError, refused as any event."""
+        pool_id = _world_id(event.key)
+        if not event.payload:
+            raise ProtocolError(ErrorCode.MALFORMED, "empty payload")
+        batch = decode_observation_batch(event.payload, max_bytes=self.settings.max_message_bytes)
+        if batch.pool_id != pool_id:
+            raise ProtocolError(
+                ErrorCode.INVALID, f"batch of pool {batch.pool_id!r} sent on the key of {pool_id!r}", field="pool_id"
+            )
+        reply = BatchReply(event.query, event.key, pool_id, len(batch.worlds))
+        pendings: list[_PendingStep | None] = []
+        for slot, part in enumerate(batch.worlds):
+            try:
+                if isinstance(part, ProtocolError):
+                    raise part
+                pendings.append(self._batch_step(event, batch, reply, slot, part))
+            except ProtocolError as exc:
+                self._refuse_in_batch(reply, slot, exc, None if isinstance(part, ProtocolError) else part)
+        return pendings
+
+    def _batch_step(
+        self, event: _Event, batch: DecodedBatch, reply: BatchReply, slot: int, part: BatchObservation
+    ) -> _PendingStep:
+        """World ``slot`` of a batch, checked as a step on its own key is, and that its hello named this pool (so
+        that a pool speaks only for the worlds that said, on their own keys, that it speaks for them)."""
+        state = self.worlds.touch(part.world_id)
+        if state is None:
+            raise ProtocolError(
+                ErrorCode.UNKNOWN_WORLD,
+                f"world {part.world_id!r} has not said hello (query "
+                f"{keys.hello(part.world_id, self.server_id)} with a WorldHello naming pool {reply.pool_id!r})",
+                field=f"worlds.{slot}.world_id",
+            )
+        if state.hello.pool_id != reply.pool_id:
+            raise ProtocolError(
+                ErrorCode.INVALID,
+                f"world {part.world_id!r} is not in pool {reply.pool_id!r} (its hello named "
+                f"{state.hello.pool_id!r}): it sends its own steps, or its hello names this pool",
+                field=f"worlds.{slot}.world_id",
+            )
+        if state.hello.perception == "camera":
+            raise ProtocolError(
+                ErrorCode.INVALID,
+                "a batch carries no camera: a world with camera perception sends Observations",
+                field=f"worlds.{slot}",
+            )
+        road_map = state.road_maps.get(part.episode_id)
+        if road_map is None:
+            raise ProtocolError(
+                ErrorCode.NO_MAP,
+                f"no map for episode {part.episode_id}: send the episode's "
+                f"MapMessage on {keys.map_(part.world_id, self.server_id)} first",
+                field=f"worlds.{slot}.episode_id",
+            )
+        scene = batch_scene(batch, slot, part)
+        recorded = self.recorder is not None or self.wire_log is not None
+        observation = batch_observation(part, scene, with_agents=recorded)
+        if self.wire_log is not None:
+            self.wire_log.record(part.world_id, observation, encode(observation))
+        return _PendingStep(part.world_id, observation, None, event.key, state, road_map, reply, slot, scene)
 
     def _dispatch_message(self, event: _Event, world_id: str, message: Message) -> _PendingStep | None:
         expected = _EXPECTED[event.kind]
@@ -677,13 +761,19 @@ class Server:
         if self.worlds.get(pending.world_id) is pending.state:  # not re-announced or gone meanwhile
             pending.state.steps += 1
             pending.state.controller_memory = result.controller_memory
-        payload = encode(result.action)
-        if self.wire_log is not None:
-            self.wire_log.record(pending.world_id, result.action, payload)
-        if pending.query is not None:
-            self._reply(pending.query, pending.key, payload)
+        if pending.batch is not None:
+            if self.wire_log is not None:
+                self.wire_log.record(pending.world_id, result.action, encode(result.action))
+            pending.batch.plan(pending.slot, result)
+            self._reply_if_complete(pending.batch)
         else:
-            self._put(keys.action(pending.world_id), payload)
+            payload = encode(result.action)
+            if self.wire_log is not None:
+                self.wire_log.record(pending.world_id, result.action, payload)
+            if pending.query is not None:
+                self._reply(pending.query, pending.key, payload)
+            else:
+                self._put(keys.action(pending.world_id), payload)
         if result.displacement_m is not None:
             self._displacement_sums_m += result.displacement_m
             self._steps_compared += 1
@@ -714,6 +804,10 @@ class Server:
             log.exception("could not refuse an event on %s", bounded(event.key, 160))
 
     def _refuse_step(self, pending: _PendingStep, error: ProtocolError) -> None:
+        if pending.batch is not None:
+            part = pending.observation
+            self._refuse_in_batch(pending.batch, pending.slot, error, part)
+            return
         self._send_error(
             pending.world_id,
             error,
@@ -723,6 +817,31 @@ class Server:
             pending.observation.step,
             "step",
         )
+
+    def _refuse_in_batch(
+        self, reply: BatchReply, slot: int, error: ProtocolError, part: BatchObservation | Observation | None
+    ) -> None:
+        """A batch world's refusal goes in the batch's reply only: not on the world's error key, which the pool
+        may not own (a world outside its scope), and not as a reply of its own."""
+        world_id: str | None
+        episode_id: int | None
+        step: int | None
+        if part is not None:
+            world_id, episode_id, step = part.world_id, part.episode_id, part.step
+            state = self.worlds.get(world_id)
+            if state is not None and state.hello.pool_id == reply.pool_id:
+                state.errors += 1
+        else:
+            episode_id, step = _episode_and_step(error.header)
+            raw = (error.header or {}).get("body", {}).get("world_id")
+            world_id = bounded(raw, 64) if isinstance(raw, str) else None
+        self._count_refusal(world_id, error, "batch")
+        reply.refuse(slot, world_id, episode_id, step, error)
+        self._reply_if_complete(reply)
+
+    def _reply_if_complete(self, reply: BatchReply) -> None:
+        if reply.complete:
+            self._reply(reply.query, reply.key, reply.payload())
 
     def _send_error(
         self,
@@ -789,6 +908,7 @@ def _request(pending: _PendingStep) -> StepRequest:
         road_map=pending.road_map,
         vehicle=state.hello.vehicle,
         controller_memory=state.controller_memory,
+        scene=pending.scene,
         camera_tracker=state.camera_tracker if state.hello.perception == "camera" else None,
         history=state.history,
     )

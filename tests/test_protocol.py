@@ -88,7 +88,7 @@ def test_arrays_travel_as_raw_little_endian_bytes_not_json():
         ),
         (frame({"type": "observation", "body": observation_body(sim_time_s=float("nan"))}), ErrorCode.NON_FINITE, None),
         (raster_frame("float32", [224, 224, 5], 1003520, b"\x00" * 10), ErrorCode.MALFORMED, "arrays.0"),
-        (raster_frame("float64", [1], 8, b"\x00" * 8), ErrorCode.MALFORMED, "arrays.0.dtype"),
+        (raster_frame("float16", [1], 2, b"\x00" * 2), ErrorCode.MALFORMED, "arrays.0.dtype"),
         (raster_frame("float32", [2], 8, np.array([1.0, np.inf], "<f4").tobytes()), ErrorCode.NON_FINITE, "arrays.0"),
         (raster_frame("float32", [2], 8, b"\x00" * 8), ErrorCode.INVALID, "raster"),
     ],

@@ -7,12 +7,16 @@ bytes out of the JSON header (see ``unity_protocol.codec``). Only these dtypes c
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import PlainSerializer, PlainValidator, WithJsonSchema
+from pydantic import PlainSerializer, PlainValidator, ValidationInfo, WithJsonSchema
+
+FROM_WIRE = "from_wire"
+"""Validation-context flag the codec sets: an array decoded from bytes must have its field's dtype exactly."""
 
 WIRE_DTYPES: dict[str, np.dtype] = {
     "float32": np.dtype("<f4"),
     "uint8": np.dtype("u1"),
     "int32": np.dtype("<i4"),
+    "float64": np.dtype("<f8"),  # since 1.4: the pools' batched columns, exact to the bit (the C# package sends none)
 }
 
 
@@ -25,13 +29,13 @@ def wire_dtype_name(dtype: np.dtype) -> str:
 
 
 def _validator(dtype: np.dtype):
-    def validate(value: Any) -> np.ndarray:
+    def validate(value: Any, info: ValidationInfo) -> np.ndarray:
         if not isinstance(value, (np.ndarray, list)):
             raise ValueError(f"expected a {dtype.name} array, got {type(value).__name__}")
         array = np.asarray(value)
         if array.dtype != dtype:
             # within a kind (float64 -> float32) is a Python caller's convenience; across kinds is a wrong array
-            if array.dtype.kind != dtype.kind:
+            if array.dtype.kind != dtype.kind or (info.context or {}).get(FROM_WIRE):
                 raise ValueError(f"expected a {dtype.name} array, got dtype {array.dtype}")
             array = array.astype(dtype)
         if array.dtype.kind == "f" and not np.isfinite(array).all():
@@ -62,3 +66,5 @@ def _array_type(name: str) -> Any:
 
 Float32Array = _array_type("float32")
 UInt8Array = _array_type("uint8")
+Int32Array = _array_type("int32")
+Float64Array = _array_type("float64")

@@ -15,20 +15,38 @@ import hashlib
 import json
 import math
 import struct
-from typing import Any
+from dataclasses import dataclass
+from typing import Annotated, Any
 
 import numpy as np
-from pydantic import TypeAdapter, ValidationError
+from pydantic import Field, TypeAdapter, ValidationError
 
-from unity_protocol.arrays import WIRE_DTYPES, wire_dtype_name
+from unity_protocol.arrays import FROM_WIRE, WIRE_DTYPES, wire_dtype_name
 from unity_protocol.errors import ErrorCode, ProtocolError
-from unity_protocol.messages import IGNORE_UNKNOWN_FIELDS, AnyMessage, MapMessage, Message
+from unity_protocol.messages import (
+    AGENT_COLUMNS,
+    AGENT_LABEL_CODES,
+    EXCLUSIVE_LOW_COLUMNS,
+    IGNORE_UNKNOWN_FIELDS,
+    MAX_AGENTS,
+    MAX_BATCH_WORLDS,
+    ActionBatch,
+    AnyMessage,
+    BatchObservation,
+    ErrorMessage,
+    MapMessage,
+    Message,
+    WorldId,
+)
 from unity_protocol.version import check_compatible
 
 MAGIC = b"BCSN"
 PREAMBLE = struct.Struct("<4sI")
 DEFAULT_MAX_MESSAGE_BYTES = 8 * 1024 * 1024
 _ADAPTER: TypeAdapter[Message] = TypeAdapter(AnyMessage)
+_BATCH_REPLY_ADAPTER: TypeAdapter[Message] = TypeAdapter(
+    Annotated[ActionBatch | ErrorMessage, Field(discriminator="kind")]
+)
 
 
 def encode(message: Message) -> bytes:
@@ -65,18 +83,46 @@ def decode(data: bytes | bytearray | memoryview, max_bytes: int = DEFAULT_MAX_ME
     Everything is bounded before it is trusted: the size, the JSON's nesting depth and integer lengths,
     the arrays table (exact keys, integers, contiguous, no trailing bytes, each array referenced once).
     """
-    view = memoryview(data)
-    if len(view) > max_bytes:
-        raise ProtocolError(ErrorCode.OVERSIZED, f"message of {len(view)} bytes exceeds the limit of {max_bytes}")
-    header, tail = _split(view)
+    return _decode_with(data, max_bytes, _ADAPTER)
+
+
+def decode_batch_reply(
+    data: bytes | bytearray | memoryview, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES
+) -> ActionBatch | ErrorMessage:
+    """A server's reply to an ObservationBatch: its ActionBatch, or the ErrorMessage refusing the whole batch."""
+    reply = _decode_with(data, max_bytes, _BATCH_REPLY_ADAPTER)
+    assert isinstance(reply, ActionBatch | ErrorMessage)  # the adapter's union
+    return reply
+
+
+def _decode_with(data: bytes | bytearray | memoryview, max_bytes: int, adapter: TypeAdapter) -> Message:
+    header, tail = _framed(data, max_bytes)
     try:
-        return _decode_header(header, tail)
+        return _decode_header(header, tail, adapter)
     except ProtocolError as exc:  # the header travels with the refusal: whoever answers it need not parse it again
         exc.header = header
         raise
 
 
-def _decode_header(header: dict[str, Any], tail: memoryview) -> Message:
+def _framed(data: bytes | bytearray | memoryview, max_bytes: int) -> tuple[dict[str, Any], memoryview]:
+    view = memoryview(data)
+    if len(view) > max_bytes:
+        raise ProtocolError(ErrorCode.OVERSIZED, f"message of {len(view)} bytes exceeds the limit of {max_bytes}")
+    return _split(view)
+
+
+def _decode_header(header: dict[str, Any], tail: memoryview, adapter: TypeAdapter) -> Message:
+    body, kind, newer_minor = _checked_body(header)
+    body = _with_arrays(body, _arrays(header["arrays"], tail))
+    body["kind"] = kind
+    try:
+        return adapter.validate_python(body, context={IGNORE_UNKNOWN_FIELDS: newer_minor, FROM_WIRE: True})
+    except ValidationError as exc:
+        raise _from_validation_error(exc) from None
+
+
+def _checked_body(header: dict[str, Any]) -> tuple[dict[str, Any], str, bool]:
+    """The header's body and type, checked; and whether the sender speaks a newer minor version."""
     if set(header) != _HEADER_KEYS:
         raise ProtocolError(
             ErrorCode.MALFORMED,
@@ -96,8 +142,10 @@ def _decode_header(header: dict[str, Any], tail: memoryview) -> Message:
         )
     if "protocol_version" not in body:
         raise ProtocolError(ErrorCode.INVALID, "missing protocol_version", field="protocol_version")
-    newer_minor = check_compatible(body["protocol_version"])
-    arrays = _arrays(header["arrays"], tail)
+    return body, kind, check_compatible(body["protocol_version"])
+
+
+def _with_arrays(body: dict[str, Any], arrays: list[np.ndarray]) -> dict[str, Any]:
     referenced: set[int] = set()
     body = _insert_arrays(body, arrays, referenced, depth=1)
     if len(referenced) != len(arrays):
@@ -105,11 +153,147 @@ def _decode_header(header: dict[str, Any], tail: memoryview) -> Message:
         raise ProtocolError(
             ErrorCode.MALFORMED, f"arrays {unused[:8]} are in the table but not referenced", field="arrays"
         )
-    body["kind"] = kind
+    return body
+
+
+@dataclass(frozen=True)
+class DecodedBatch:
+    """An ObservationBatch decoded world by world: each world's part, or why it is refused (the others stand).
+    The agent columns are numpy views of the message's bytes; ``agent_rows[i]`` are world i's rows."""
+
+    pool_id: str
+    worlds: list[BatchObservation | ProtocolError]
+    agent_rows: list[slice]
+    agent_boxes: np.ndarray  # (N, 7) float64, AGENT_COLUMNS
+    agent_track_ids: np.ndarray  # (N,) int32
+    agent_labels: np.ndarray  # (N,) uint8, indices into AGENT_LABEL_CODES
+
+
+_BATCH_KEYS = frozenset({"protocol_version", "pool_id", "worlds", "agent_boxes", "agent_track_ids", "agent_labels"})
+_BATCH_WORLD: TypeAdapter[BatchObservation] = TypeAdapter(BatchObservation)
+_POOL_ID: TypeAdapter[str] = TypeAdapter(WorldId)
+
+
+def decode_observation_batch(
+    data: bytes | bytearray | memoryview, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES
+) -> DecodedBatch:
+    """An ObservationBatch, each world validated alone: a ProtocolError for what spoils the whole batch (framing,
+    version, pool id, the columns' dtypes and shapes, an agent count that leaves the rows unassignable), else a
+    DecodedBatch whose refused worlds carry their ProtocolError (field ``worlds.{i}...``). No Python call per agent
+    or per column value: the columns' bounds and finiteness are checked as arrays."""
+    header, tail = _framed(data, max_bytes)
     try:
-        return _ADAPTER.validate_python(body, context={IGNORE_UNKNOWN_FIELDS: newer_minor})
+        return _decode_batch(header, tail)
+    except ProtocolError as exc:
+        exc.header = header
+        raise
+
+
+def _decode_batch(header: dict[str, Any], tail: memoryview) -> DecodedBatch:
+    body, kind, newer_minor = _checked_body(header)
+    if kind != "observation_batch":
+        raise ProtocolError(ErrorCode.MALFORMED, f"expected observation_batch, got {kind[:40]!r}", field="type")
+    unknown = sorted(str(key)[:40] for key in set(body) - _BATCH_KEYS)
+    if unknown and not newer_minor:
+        raise ProtocolError(ErrorCode.INVALID, "unknown field of an observation_batch", field=unknown[0])
+    body = _with_arrays(body, _arrays(header["arrays"], tail, finite=False))  # non-finite rows: their world's refusal
+    try:
+        pool_id = _POOL_ID.validate_python(body.get("pool_id"))
     except ValidationError as exc:
-        raise _from_validation_error(exc) from None
+        raise ProtocolError(ErrorCode.INVALID, f"pool_id: {exc.errors()[0]['msg']}", field="pool_id") from None
+    worlds = body.get("worlds")
+    if not isinstance(worlds, list) or not 1 <= len(worlds) <= MAX_BATCH_WORLDS:
+        raise ProtocolError(ErrorCode.INVALID, f"worlds must be a list of 1 to {MAX_BATCH_WORLDS}", field="worlds")
+    counts = [_agent_count(i, world) for i, world in enumerate(worlds)]
+    rows = sum(counts)
+    boxes = _column(body, "agent_boxes", np.float64, (rows, len(AGENT_COLUMNS)))
+    track_ids = _column(body, "agent_track_ids", np.int32, (rows,))
+    labels = _column(body, "agent_labels", np.uint8, (rows,))
+    bounds = np.cumsum([0, *counts])
+    agent_rows = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    agent_errors = _agent_errors(boxes, track_ids, labels, np.repeat(np.arange(len(worlds)), counts))
+    seen: set[str] = set()  # world ids so far: a world twice is refused the second time
+    decoded = [_batch_world(i, world, agent_errors.get(i), newer_minor, seen) for i, world in enumerate(worlds)]
+    return DecodedBatch(pool_id, decoded, agent_rows, boxes, track_ids, labels)
+
+
+def _batch_world(
+    i: int, world: Any, agent_error: ProtocolError | None, newer_minor: bool, seen: set[str]
+) -> BatchObservation | ProtocolError:
+    """World i's part, or its refusal (carrying the part as its ``header['body']``, for the ids it says)."""
+    try:
+        part = _BATCH_WORLD.validate_python(world, context={IGNORE_UNKNOWN_FIELDS: newer_minor})
+    except ValidationError as exc:
+        error = _from_validation_error(exc)
+    else:
+        if part.world_id in seen:
+            error = ProtocolError(ErrorCode.INVALID, "a world twice in one batch", field="world_id")
+        elif agent_error is not None:
+            error = agent_error
+        else:
+            seen.add(part.world_id)
+            return part
+    refused = ProtocolError(error.code, error.message, f"worlds.{i}.{error.field}" if error.field else f"worlds.{i}")
+    refused.header = {"body": world} if isinstance(world, dict) else None
+    return refused
+
+
+def _agent_count(i: int, world: Any) -> int:
+    """World i's agent count: without it no world's rows can be found, so a bad one refuses the batch."""
+    count: Any = world.get("agent_count", 0) if isinstance(world, dict) else None
+    if not (_strict_int(count) and 0 <= count <= MAX_AGENTS):
+        raise ProtocolError(
+            ErrorCode.INVALID, f"agent_count must be an integer in 0..{MAX_AGENTS}", field=f"worlds.{i}.agent_count"
+        )
+    return count
+
+
+def _column(body: dict[str, Any], name: str, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
+    column = body.get(name)
+    if not isinstance(column, np.ndarray) or column.dtype != dtype or column.shape != shape:
+        got = f"{column.dtype} {list(column.shape)}" if isinstance(column, np.ndarray) else type(column).__name__
+        raise ProtocolError(
+            ErrorCode.INVALID, f"{name} must be a {np.dtype(dtype).name} array {list(shape)}, got {got}", field=name
+        )
+    return column
+
+
+_LOW = np.array([low for _, low, _ in AGENT_COLUMNS])
+_HIGH = np.array([high for _, _, high in AGENT_COLUMNS])
+_EXCLUSIVE = np.array([name in EXCLUSIVE_LOW_COLUMNS for name, _, _ in AGENT_COLUMNS])
+
+
+def _agent_errors(
+    boxes: np.ndarray, track_ids: np.ndarray, labels: np.ndarray, world_of_row: np.ndarray
+) -> dict[int, ProtocolError]:
+    """World index -> the refusal of its agent rows (the first bad value's column), for the worlds with bad rows."""
+    finite = np.isfinite(boxes)
+    with np.errstate(invalid="ignore"):
+        inside = (boxes <= _HIGH) & ((boxes > _LOW) | (~_EXCLUSIVE & (boxes == _LOW)))
+    bad = ~(finite & inside)
+    bad_row = bad.any(axis=1) | (track_ids < 0) | (labels >= len(AGENT_LABEL_CODES))
+    errors: dict[int, ProtocolError] = {}
+    for row in np.flatnonzero(bad_row):
+        world = int(world_of_row[row])
+        if world in errors:
+            continue
+        if not finite[row].all():
+            name = AGENT_COLUMNS[int(np.argmin(finite[row]))][0]
+            errors[world] = ProtocolError(
+                ErrorCode.NON_FINITE, f"agent {name} is NaN or infinity", field=f"agents.{name}"
+            )
+        elif bad[row].any():
+            name, low, high = AGENT_COLUMNS[int(np.argmax(bad[row]))]
+            errors[world] = ProtocolError(
+                ErrorCode.INVALID, f"agent {name} outside {low:g}..{high:g}", field=f"agents.{name}"
+            )
+        else:
+            errors[world] = ProtocolError(
+                ErrorCode.INVALID,
+                f"agent track id must be >= 0 and label below {len(AGENT_LABEL_CODES)}",
+                field="agents.track_id" if track_ids[row] < 0 else "agents.label",
+            )
+    return errors
 
 
 def peek_header(data: bytes | bytearray | memoryview | None) -> dict[str, Any]:
@@ -172,8 +356,9 @@ def _strict_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _arrays(table: Any, tail: memoryview) -> list[np.ndarray]:
-    """The arrays of the table: exact entries, laid out back to back from offset 0 to the end of the message."""
+def _arrays(table: Any, tail: memoryview, finite: bool = True) -> list[np.ndarray]:
+    """The arrays of the table: exact entries, laid out back to back from offset 0 to the end of the message;
+    ``finite``: float arrays with NaN or infinity refuse the message (a batch refuses only the world they are in)."""
     if not isinstance(table, list):
         raise ProtocolError(ErrorCode.MALFORMED, "'arrays' is not a list", field="arrays")
     if len(table) > MAX_ARRAYS:
@@ -192,7 +377,7 @@ def _arrays(table: Any, tail: memoryview) -> list[np.ndarray]:
                 field=f"arrays.{i}",
             )
         array = np.frombuffer(tail[offset : offset + nbytes], dtype=dtype).reshape(shape)
-        if dtype.kind == "f" and not np.isfinite(array).all():
+        if finite and dtype.kind == "f" and not np.isfinite(array).all():
             raise ProtocolError(ErrorCode.NON_FINITE, f"array {i} contains NaN or infinity", field=f"arrays.{i}")
         arrays.append(array)
         end = offset + nbytes
@@ -300,4 +485,4 @@ def _from_validation_error(exc: ValidationError) -> ProtocolError:
     )
 
 
-_UNION_TAGS = {"observation", "map", "hello", "server_info", "action", "episode_end", "error"}
+_UNION_TAGS = {"observation", "map", "hello", "server_info", "action", "episode_end", "error", "action_batch"}

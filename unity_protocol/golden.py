@@ -17,6 +17,9 @@ from unity_protocol.errors import ErrorCode
 from unity_protocol.messages import AgentLabel, CollisionType
 
 GOLDEN_DIR = Path(__file__).parent / "golden"
+BATCH_GOLDEN_DIR = GOLDEN_DIR / "batch"
+"""The batch messages' vectors (a 1.4.0 sender's bytes): Python only, as the C# package sends no batches."""
+BATCH_GOLDEN_VERSION = "1.4.0"
 
 
 def _waypoints(scale: float) -> list[messages.Waypoint]:
@@ -131,12 +134,52 @@ def _messages() -> dict[str, messages.Message]:
     }
 
 
+def batch_golden_messages() -> dict[str, messages.Message]:
+    """name -> batch message; ``golden/batch/{name}.bin`` holds ``encode(message)``: two worlds, the first with
+    two agents, and an answer planning the first and refusing the second."""
+    ego = messages.EgoState(x_m=10.5, y_m=-2.25, yaw_rad=0.5, vx_mps=7.5, vy_mps=0.125)
+    worlds = [
+        messages.BatchObservation(world_id="pool-0", episode_id=3, step=42, sim_time_s=4.25, ego=ego, agent_count=2),
+        messages.BatchObservation(world_id="pool-1", episode_id=0, step=0, sim_time_s=0.0, ego=ego),
+    ]
+    trajectory = np.array([[[0.75 * (i + 1), 0.25 * i, 0.0625 * i] for i in range(12)]])
+    return {
+        "observation_batch": messages.ObservationBatch(
+            protocol_version=BATCH_GOLDEN_VERSION,
+            pool_id="pool",
+            worlds=worlds,
+            agent_boxes=np.array([[30.0, 3.5, -0.25, 4.5, 2.0, 6.0, 0.0], [12.0, 8.0, 1.5, 0.75, 0.75, 0.0, 0.0]]),
+            agent_track_ids=np.array([7, 9], dtype=np.int32),
+            agent_labels=np.array([1, 3], dtype=np.uint8),
+        ),
+        "action_batch": messages.ActionBatch(
+            protocol_version=BATCH_GOLDEN_VERSION,
+            pool_id="pool",
+            worlds=[
+                messages.BatchAction(world_id="pool-0", episode_id=3, step=42, planner_latency_ms=3.5),
+                messages.BatchAction(
+                    world_id="pool-1",
+                    episode_id=0,
+                    step=0,
+                    error=messages.BatchError(
+                        code=ErrorCode.NO_MAP, message="no map for episode 0", field="episode_id"
+                    ),
+                ),
+            ],
+            trajectory_ego=trajectory,
+            trajectory_world=2 * trajectory,
+            controls=np.array([[1200.5, 0.0, -0.03125]]),
+        ),
+    }
+
+
 def write_golden(directory: Path = GOLDEN_DIR) -> list[Path]:
-    """Write every golden vector; returns the paths written."""
-    directory.mkdir(parents=True, exist_ok=True)
+    """Write every golden vector (the batch messages' under ``batch/``); returns the paths written."""
     paths = []
-    for name, message in golden_messages().items():
-        path = directory / f"{name}.bin"
-        path.write_bytes(encode(message))
-        paths.append(path)
+    for folder, vectors in ((directory, golden_messages()), (directory / "batch", batch_golden_messages())):
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, message in vectors.items():
+            path = folder / f"{name}.bin"
+            path.write_bytes(encode(message))
+            paths.append(path)
     return paths

@@ -119,6 +119,12 @@ def step(world_id: str, server_id: str | None = None) -> str:
     return scoped(world_id, server_id, "step")
 
 
+def batch(pool_id: str, server_id: str) -> str:
+    """Queryable on the server (since 1.4; server-scoped only): query payload ObservationBatch, reply ActionBatch
+    or ErrorMessage. A pool's key is a world key of its ``pool_id``: an ACL scopes it as it scopes a world."""
+    return scoped(pool_id, server_id, "batch")
+
+
 def episode(world_id: str, server_id: str | None = None) -> str:
     """World -> server: EpisodeEnd with the episode's own metrics; a query, acknowledged with a ServerInfo."""
     return scoped(world_id, server_id, "episode")

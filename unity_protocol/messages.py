@@ -24,7 +24,7 @@ from pydantic import (
     model_validator,
 )
 
-from unity_protocol.arrays import Float32Array, UInt8Array
+from unity_protocol.arrays import Float32Array, Float64Array, Int32Array, UInt8Array
 from unity_protocol.errors import ErrorCode
 from unity_protocol.keys import validate_world_id
 from unity_protocol.version import PROTOCOL_VERSION, VERSION_PATTERN
@@ -324,6 +324,11 @@ class WorldHello(Message):
         description="random per connection (since 1.1): a hello with the same instance id re-announces the "
         "world; another instance id while the first one's liveliness token is held is refused (world_exists)",
     )
+    pool_id: WorldId | None = Field(
+        None,
+        description="since 1.4: the pool that steps this world, whose ObservationBatch may then carry its steps "
+        "(on bcssn/v1/world/{pool_id}/server/{server_id}/batch); a batch from any other pool is refused for it",
+    )
 
 
 class ServerInfo(Message):
@@ -400,6 +405,119 @@ class ErrorMessage(Message):
     key: Text | None = Field(None, description="the key expression the refused message came on (since 1.1)")
     episode_id: Count | None = Field(None, description="the refused message's episode, when readable (since 1.1)")
     step: Count | None = Field(None, description="the refused message's step, when readable")
+
+
+# --- pools (since 1.4): one message per pool step -----------------------------------------------------------------
+# A world process stepping K worlds sends their K observations as one ObservationBatch (a query on its pool's key)
+# and gets one ActionBatch back. The agents of all K worlds travel as columns (arrays), not as JSON objects, so
+# neither side makes an object per agent. The batch messages are not in AnyMessage: the server decodes a batch
+# world by world (unity_protocol.codec.decode_observation_batch), so that one malformed world is refused alone.
+
+POOL_BATCH_CAPABILITY = "pool-batch"
+"""A server that lists it takes ObservationBatch queries on its pools' batch keys."""
+MAX_BATCH_WORLDS = 256
+"""Worlds in one batch (a run has at most 256 worlds)."""
+MAX_AGENTS = 512
+"""Agents of one world (in one observation, or one world of a batch)."""
+AGENT_COLUMNS: tuple[tuple[str, float, float], ...] = (
+    ("x_m", -MAX_COORDINATE_M, MAX_COORDINATE_M),
+    ("y_m", -MAX_COORDINATE_M, MAX_COORDINATE_M),
+    ("yaw_rad", -MAX_ANGLE_RAD, MAX_ANGLE_RAD),
+    ("length_m", 0.0, 50.0),  # lengths and widths are > 0 (AgentBox's gt=0): the lower bound is exclusive
+    ("width_m", 0.0, 10.0),
+    ("vx_mps", -MAX_SPEED_MPS, MAX_SPEED_MPS),
+    ("vy_mps", -MAX_SPEED_MPS, MAX_SPEED_MPS),
+)
+"""The columns of ``ObservationBatch.agent_boxes``, in order, with AgentBox's bounds (name, low, high)."""
+EXCLUSIVE_LOW_COLUMNS = ("length_m", "width_m")
+AGENT_LABEL_CODES: tuple[AgentLabel, ...] = tuple(AgentLabel)
+"""``ObservationBatch.agent_labels`` holds indices into this tuple (car, truck, cyclist, pedestrian, unknown)."""
+
+
+class BatchObservation(WireModel):
+    """One world's part of an ObservationBatch: an Observation's small fields; its ``agent_count`` agents are the
+    next rows of the batch's agent columns. No raster and no camera: worlds that send those send Observations."""
+
+    world_id: WorldId
+    episode_id: Count
+    step: Count
+    sim_time_s: FiniteFloat = Field(ge=0, le=MAX_SIM_TIME_S)
+    ego: EgoState
+    environment: Environment = Field(default_factory=Environment)
+    collisions: list[CollisionEvent] = Field(default_factory=list, max_length=512)
+    agent_count: Count = Field(0, le=MAX_AGENTS)
+
+
+class ObservationBatch(Message):
+    """Pool -> server (since 1.4), one query on ``bcssn/v1/world/{pool_id}/server/{server_id}/batch``: the step of
+    every world of a pool. Each world has said hello on its own keys with this ``pool_id``; a world that did not
+    (or another world's) is refused alone, as is a malformed one, and the others are planned."""
+
+    kind: Literal["observation_batch"] = "observation_batch"
+    pool_id: WorldId
+    worlds: list[BatchObservation] = Field(min_length=1, max_length=MAX_BATCH_WORLDS)
+    agent_boxes: Float64Array = Field(
+        description="(N, 7) float64: x_m, y_m, yaw_rad, length_m, width_m, vx_mps, vy_mps, world frame; the agents "
+        "of worlds[0] first (agent_count rows), then worlds[1]'s, ..."
+    )
+    agent_track_ids: Int32Array = Field(description="(N,) int32, >= 0")
+    agent_labels: UInt8Array = Field(description="(N,) uint8: 0 car, 1 truck, 2 cyclist, 3 pedestrian, 4 unknown")
+
+    @model_validator(mode="after")
+    def _columns_match_counts(self) -> "ObservationBatch":
+        rows = sum(world.agent_count for world in self.worlds)
+        if self.agent_boxes.shape != (rows, len(AGENT_COLUMNS)):
+            raise ValueError(f"agent_boxes must be ({rows}, {len(AGENT_COLUMNS)}), got {self.agent_boxes.shape}")
+        if self.agent_track_ids.shape != (rows,) or self.agent_labels.shape != (rows,):
+            raise ValueError(f"agent_track_ids and agent_labels must have {rows} rows")
+        return self
+
+
+class BatchError(WireModel):
+    """Why one world of a batch got no action (the codes of ErrorMessage)."""
+
+    code: Lax[ErrorCode]
+    message: Annotated[str, StringConstraints(max_length=1024)]
+    field: Text | None = None
+
+
+class BatchAction(WireModel):
+    """One world's answer in an ActionBatch: planned (its rows of the batch's arrays) or refused (``error``; then
+    the world id is 'unknown' and the episode and step None where the refused part did not say them readably)."""
+
+    world_id: str = Field(max_length=MAX_TEXT)
+    episode_id: Count | None
+    step: Count | None
+    planner_latency_ms: FiniteFloat = Field(0.0, ge=0, le=1e7)
+    safety: SafetyVerdict | None = None
+    error: BatchError | None = Field(None, description="set: refused, and this world has no rows in the arrays")
+
+    @model_validator(mode="after")
+    def _planned_has_ids(self) -> "BatchAction":
+        if self.error is None and (self.episode_id is None or self.step is None):
+            raise ValueError("a planned world's entry has its episode_id and step")
+        return self
+
+
+class ActionBatch(Message):
+    """Server -> pool (since 1.4), the reply to an ObservationBatch: one entry per world, in the batch's order.
+    The planned worlds' trajectories and controls are rows of the arrays, in the order of the entries without an
+    error; every waypoint is 0.1 s (``TRAJECTORY_DT_S``) after the previous one."""
+
+    kind: Literal["action_batch"] = "action_batch"
+    pool_id: WorldId
+    worlds: list[BatchAction] = Field(min_length=1, max_length=MAX_BATCH_WORLDS)
+    trajectory_ego: Float64Array = Field(description="(M, 12, 3) x_m, y_m, yaw_rad, ego frame")
+    trajectory_world: Float64Array = Field(description="(M, 12, 3) x_m, y_m, yaw_rad, world frame")
+    controls: Float64Array = Field(description="(M, 3) drive_force_n, brake_force_n, steering_rad")
+
+    @model_validator(mode="after")
+    def _rows_match_planned(self) -> "ActionBatch":
+        rows = sum(world.error is None for world in self.worlds)
+        shapes = (self.trajectory_ego.shape, self.trajectory_world.shape, self.controls.shape)
+        if shapes != ((rows, TRAJECTORY_STEPS, 3), (rows, TRAJECTORY_STEPS, 3), (rows, 3)):
+            raise ValueError(f"{rows} planned worlds need ({rows}, 12, 3) trajectories and ({rows}, 3) controls")
+        return self
 
 
 AnyMessage = Annotated[

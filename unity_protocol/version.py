@@ -10,7 +10,7 @@ import re
 
 from unity_protocol.errors import ErrorCode, ProtocolError
 
-PROTOCOL_VERSION = "1.3.0"
+PROTOCOL_VERSION = "1.4.0"
 VERSION_PATTERN = r"^(0|[1-9][0-9]*)\.(0|[1-9][0-9]*)\.(0|[1-9][0-9]*)$"
 _VERSION = re.compile(VERSION_PATTERN, re.ASCII)
 

@@ -26,13 +26,19 @@ class BrakeOnPlannerError:
         try:
             return self.act(observation)
         except ProtocolError as exc:
-            if exc.code not in PLANNER_ERRORS:
-                raise
-            if not self.braked:
-                log.warning(
-                    "world %s: the server's planner failed a step (%s); braking for such steps",
-                    observation.world_id,
-                    exc,
-                )
-            self.braked[exc.code.value] += 1
-            return brake_to_stop(observation, self.vehicle)
+            return self.answer(observation, exc)
+
+    def answer(self, observation: Observation, answer: Action | ProtocolError) -> Action:
+        """The action for ``observation`` given the server's answer (a pool's, per world): itself, or a brake for a
+        planner error; any other refusal is raised."""
+        if isinstance(answer, Action):
+            return answer
+        exc = answer
+        if exc.code not in PLANNER_ERRORS:
+            raise exc
+        if not self.braked:
+            log.warning(
+                "world %s: the server's planner failed a step (%s); braking for such steps", observation.world_id, exc
+            )
+        self.braked[exc.code.value] += 1
+        return brake_to_stop(observation, self.vehicle)

@@ -8,7 +8,7 @@ both frames); its controls are zero because the kinematic ego follows the trajec
 
 import time
 from collections.abc import Callable
-from typing import Protocol, TypeVar
+from typing import Generic, Protocol, TypeVar
 
 from bridge.convert import road_map_from_message, scene_from_observation, trajectory_to_world, waypoints
 from model.evaluation.driving import TraceRecorder, driving_terms
@@ -61,30 +61,54 @@ def run_episode(world: W, world_id: str, act: Act, hooks: EpisodeHooks[W] | None
     """Step a reset world until done; the metrics carry each ``act`` round trip in ms, how many plans the
     server's safety layer replaced, and the driving terms (``model.evaluation.driving``) of the observations it
     sent, with one more observation of where the last action left the ego."""
-    if hooks is not None:
-        hooks.start(world)
-    latencies_ms, interventions = [], 0
-    trace = TraceRecorder()
+    episode = EpisodeSteps(world, world_id, hooks)
     while not world.done:
-        observation = world.observation(world_id)
-        trace.add(observation)
+        observation = episode.observe()
         start = time.perf_counter()
         action = act(observation)
-        latencies_ms.append(1000.0 * (time.perf_counter() - start))
-        interventions += action.safety is not None and action.safety.action == "replaced"
+        episode.acted(action, 1000.0 * (time.perf_counter() - start))
         world.apply(action)
+        episode.applied()
+    return episode.finish()
+
+
+class EpisodeSteps(Generic[W]):
+    """``run_episode``'s bookkeeping one step at a time, for a caller that steps several worlds together (a pool):
+    ``observe``, ask for the action, ``acted``, apply it, ``applied``; ``finish`` once the world is done."""
+
+    def __init__(self, world: W, world_id: str, hooks: EpisodeHooks[W] | None = None) -> None:
+        self.world, self.world_id, self.hooks = world, world_id, hooks
+        self.latencies_ms: list[float] = []
+        self.interventions = 0
+        self.trace = TraceRecorder()
         if hooks is not None:
-            hooks.after_step(world)
-    if hooks is not None:
-        hooks.finish(world)
-    trace.add(world.observation(world_id))
-    return world.episode_metrics.model_copy(
-        update={
-            "step_latency_ms": latencies_ms,
-            "interventions": interventions,
-            "driving": driving_terms(trace.trace(world.road_map)),
-        }
-    )
+            hooks.start(world)
+
+    def observe(self) -> Observation:
+        observation = self.world.observation(self.world_id)
+        self.trace.add(observation)
+        return observation
+
+    def acted(self, action: Action, latency_ms: float) -> None:
+        """``action`` answered the latest observation after ``latency_ms``."""
+        self.latencies_ms.append(latency_ms)
+        self.interventions += action.safety is not None and action.safety.action == "replaced"
+
+    def applied(self) -> None:
+        if self.hooks is not None:
+            self.hooks.after_step(self.world)
+
+    def finish(self) -> EpisodeMetrics:
+        if self.hooks is not None:
+            self.hooks.finish(self.world)
+        self.trace.add(self.world.observation(self.world_id))
+        return self.world.episode_metrics.model_copy(
+            update={
+                "step_latency_ms": self.latencies_ms,
+                "interventions": self.interventions,
+                "driving": driving_terms(self.trace.trace(self.world.road_map)),
+            }
+        )
 
 
 def plan_action(

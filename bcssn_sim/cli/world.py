@@ -111,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         ClientOptions,
         collecting_report,
         range_source,
+        serve_pool,
         serve_worlds,
         stdin_source,
         stdout_report,
@@ -121,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
     from unity_protocol.messages import VehicleParams, WorldHello
     from world.camera import CameraConfig
     from world.ego import EGO_MODELS
+    from world.pool import WorldPool
     from world.recording import EpisodeRecorder
     from world.scenarios import run_catalogue, use_catalogue
     from world.sim import MockWorld
@@ -138,7 +140,8 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING)
     vehicle = VehicleParams()
     hello = WorldHello(world_id="unset", world_name="mock-world", vehicle=vehicle, perception=args.perception)
-    hellos = world_hellos(args.world_id or f"mock-{os.getpid()}", args.worlds, hello)
+    pooled = args.perception == "privileged" and args.record is None  # a batch carries no camera frames
+    hellos = world_hellos(args.world_id or f"mock-{os.getpid()}", args.worlds, hello, pool=pooled)
     camera = CameraConfig(pixel_noise_px=args.pixel_noise) if args.perception == "camera" else None
 
     def make_world() -> MockWorld:
@@ -154,6 +157,9 @@ def run(args: argparse.Namespace) -> int:
 
         def serve(source, report) -> list | None:
             try:
+                if pooled:
+                    pool = WorldPool(len(hellos), vehicle, EGO_MODELS[args.ego_model](vehicle))
+                    return serve_pool(hellos, options, pool, args.scenario, args.seed, source, report)
                 return serve_worlds(hellos, options, make_world, args.scenario, args.seed, source, report, recorder)
             except ConnectionError as exc:
                 print(exc, file=sys.stderr)

@@ -1,16 +1,25 @@
 """The mock world as a process: episodes over the scenario suite through ``bridge.WorldClient`` in
 lockstep, exactly as Unity talks to the server; one or several worlds per process.
 
-Several worlds in one process are threads, each with its own WorldClient (its own Zenoh session and world
-id) and its own MockWorld; each blocks in ``WorldClient.step`` while the server plans, so the threads
-overlap their waits. They take episode ids from one source (an in-process range, or the eval process over
-stdin: ``bcssn_sim.run.dispatch``) and derive each episode's scenario and seed from its id alone.
+Two ways to run several worlds in one process, both taking episode ids from one source (an in-process range, or
+the eval process over stdin: ``bcssn_sim.run.dispatch``) and deriving each episode's scenario and seed from its id
+alone, so that an episode's outcome does not depend on which world ran it, or how:
+
+- ``serve_pool`` (the default for privileged perception without a zarr recording): all the process's worlds are
+  one pool (``world.pool.WorldPool``: their traffic and egos stepped as arrays), stepped by one thread: the
+  observations of every world with an episode under way go to the server as one ObservationBatch (protocol 1.4,
+  ``bridge.pool_client``), the actions come back as one reply, and are applied in one ``WorldPool.apply``. Each
+  world keeps its own WorldClient (hello naming the pool, token, maps, episode ends).
+- ``serve_worlds``: one thread per world, each with its own WorldClient and MockWorld; each blocks in
+  ``WorldClient.step`` while the server plans, so the threads overlap their waits (camera perception, zarr
+  recording, or ``--no-pool``).
 """
 
 import logging
 import queue
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,11 +28,14 @@ from tqdm import tqdm
 
 from bcssn_sim.run.dispatch import EpisodeDone, EpisodeFailed, encode_message
 from bridge.client import ServerUnavailable, WorldClient
+from bridge.pool_client import PoolClient, connect_all
 from bridge.session import SharedSession
 from model.evaluation.episodes import EpisodeMetrics
-from unity_protocol.messages import EpisodeEnd, ServerInfo, WorldHello
+from model.scene import RoadMap
+from unity_protocol.messages import Action, EpisodeEnd, Observation, ServerInfo, WorldHello
 from world.fallback import BrakeOnPlannerError
-from world.loop import Act, run_episode
+from world.loop import Act, EpisodeSteps, run_episode
+from world.pool import WorldPool
 from world.recording import EpisodeRecorder
 from world.scenarios import episode_spec
 from world.sim import MockWorld
@@ -46,6 +58,19 @@ def run_one_episode(
     client.send_map(world.map_message(client.world_id))
     braked_before = act.braked.total() if isinstance(act, BrakeOnPlannerError) else 0
     metrics = run_episode(world, client.world_id, act or client.step, recorder)
+    return _end_episode(client, metrics, episode_id, scenario, seed, act, braked_before)
+
+
+def _end_episode(
+    client: WorldClient,
+    metrics: EpisodeMetrics,
+    episode_id: int,
+    scenario: str,
+    seed: int,
+    act: object,
+    braked_before: int,
+) -> EpisodeMetrics:
+    """Tell the server the episode's end; the metrics with the steps braked through since ``braked_before``."""
     if isinstance(act, BrakeOnPlannerError):
         metrics = metrics.model_copy(update={"braked_steps": act.braked.total() - braked_before})
     client.end_episode(
@@ -159,6 +184,11 @@ def serve_worlds(
             thread.start()
         for thread in threads:
             thread.join()
+    return _connected(infos, refusals, options)
+
+
+def _connected(infos: list[ServerInfo], refusals: list[str], options: ClientOptions) -> list[ServerInfo]:
+    """The server's answers to the worlds that connected, the others logged; ConnectionError when none did."""
     for refusal in refusals:
         log.error("%s", refusal)
     if not infos:
@@ -166,6 +196,243 @@ def serve_worlds(
             f"no world could connect to {options.connect or 'the server'}: {refusals[0] if refusals else 'no worlds'}"
         )
     return infos
+
+
+@dataclass
+class _SlotView:
+    """One slot of a pool as the world ``EpisodeSteps`` reads (world.loop.SteppedWorld); the pool applies."""
+
+    pool: WorldPool
+    slot: int
+
+    @property
+    def done(self) -> bool:
+        return self.pool.done(self.slot)
+
+    def observation(self, world_id: str) -> Observation:
+        return self.pool.observation(self.slot, world_id)
+
+    def apply(self, action: Action) -> None:
+        self.pool.apply({self.slot: action})
+
+    @property
+    def episode_metrics(self) -> EpisodeMetrics:
+        return self.pool.episode_metrics(self.slot)
+
+    @property
+    def road_map(self) -> RoadMap:
+        return self.pool.road_map(self.slot)
+
+
+@dataclass
+class _Episode:
+    episode_id: int
+    scenario: str
+    seed: int
+    steps: EpisodeSteps
+    braked_before: int
+
+
+@dataclass
+class _Member:
+    """A world of the pool: its client, its braking fallback, and its episode under way (None: idle)."""
+
+    slot: int
+    client: WorldClient
+    act: BrakeOnPlannerError
+    episode: _Episode | None = None
+    stopped: bool = False
+
+
+def serve_pool(
+    hellos: list[WorldHello],
+    options: ClientOptions,
+    pool: WorldPool,
+    scenario: str,
+    seed: int,
+    take: Take,
+    report: Report,
+) -> list[ServerInfo]:
+    """The process's worlds as one pool (``hellos[k]`` is slot k's world; their ``pool_id`` names the pool), on
+    one Zenoh session and one stepping thread: connect every world, then until ``take`` has no more episodes,
+    start an episode on each idle world, send the observations of every world with an episode under way as one
+    batch, apply the answers, and end the episodes that are done. Outcomes and failures are reported as by
+    ``serve_worlds``; a world whose server stayed away past the retry deadline stops."""
+    pool_ids = {hello.pool_id for hello in hellos}
+    if len(pool_ids) != 1 or None in pool_ids:
+        raise ValueError(f"a pool's hellos name one pool, got {sorted(map(str, pool_ids))}")
+    with SharedSession(options.connect, options.zenoh_config) as session:
+        members, infos, refusals = _connect(hellos, options, session)
+        if members:
+            pool_client = PoolClient(str(hellos[0].pool_id), [m.client for m in members])
+            ids = _IdFeed(take)
+            try:
+                _step_pool(pool, pool_client, members, scenario, seed, ids, report)
+            finally:
+                for member in members:
+                    member.client.close()
+    return _connected(infos, refusals, options)
+
+
+def _connect(
+    hellos: list[WorldHello], options: ClientOptions, session: SharedSession
+) -> tuple[list[_Member], list[ServerInfo], list[str]]:
+    """Every world's client connected (``bridge.pool_client.connect_all``); the ones that could not, as lines."""
+    clients = [options.client(hello, session) for hello in hellos]
+    members, infos, refusals = [], [], []
+    for slot, (client, result) in enumerate(zip(clients, connect_all(clients), strict=True)):
+        if isinstance(result, ServerInfo):
+            members.append(_Member(slot, client, BrakeOnPlannerError(client.step, client.hello.vehicle)))
+            infos.append(result)
+        else:  # this world cannot start; the others take its share of the episodes
+            refusals.append(f"world {client.world_id}: {type(result).__name__}: {result}")
+    return members, infos, refusals
+
+
+def _step_pool(
+    pool: WorldPool,
+    pool_client: PoolClient,
+    members: list[_Member],
+    scenario: str,
+    seed: int,
+    ids: "_IdFeed",
+    report: Report,
+) -> None:
+    while True:
+        idle = [m for m in members if m.episode is None and not m.stopped]
+        ids.ask(len(idle))
+        for member in idle:
+            _start(pool, member, scenario, seed, ids, report)
+        running = [m for m in members if m.episode is not None]
+        if not running:
+            if ids.ended or all(m.stopped for m in members):
+                return
+            ids.wait()
+            continue
+        observations = {i: m.episode.steps.observe() for i, m in enumerate(members) if m.episode is not None}
+        started = time.perf_counter()
+        try:
+            answers = pool_client.step(observations)
+        except ServerUnavailable as exc:
+            for index in observations:
+                _fail(pool, members[index], exc, report)
+            continue
+        latency_ms = 1000.0 * (time.perf_counter() - started)
+        actions: dict[int, Action] = {}
+        for index, answer in answers.items():
+            member = members[index]
+            try:
+                action = member.act.answer(observations[index], answer)
+            except Exception as exc:
+                _fail(pool, member, exc, report)
+                continue
+            assert member.episode is not None
+            member.episode.steps.acted(action, latency_ms)
+            actions[member.slot] = action
+        pool.apply(actions)
+        for member in members:
+            if member.episode is not None and member.slot in actions:
+                member.episode.steps.applied()
+                if pool.done(member.slot):
+                    _finish(pool, member, report)
+
+
+def _start(pool: WorldPool, member: _Member, scenario: str, seed: int, ids: "_IdFeed", report: Report) -> None:
+    """Give an idle world its next episode, if an id is there (none yet: it asks and stays idle this step)."""
+    episode_id = ids.poll()
+    if episode_id is None:
+        member.stopped = ids.ended
+        return
+    name, episode_seed = episode_spec(scenario, seed, episode_id)
+    client, slot = member.client, member.slot
+    steps = EpisodeSteps(_SlotView(pool, slot), client.world_id)
+    member.episode = _Episode(episode_id, name, episode_seed, steps, member.act.braked.total())
+    try:
+        pool.reset(slot, name, episode_seed, episode_id)
+        client.send_map(pool.map_message(slot, client.world_id))
+    except Exception as exc:
+        _fail(pool, member, exc, report)
+
+
+def _finish(pool: WorldPool, member: _Member, report: Report) -> None:
+    episode = member.episode
+    assert episode is not None
+    member.episode = None
+    try:
+        metrics = _end_episode(
+            member.client,
+            episode.steps.finish(),
+            episode.episode_id,
+            episode.scenario,
+            episode.seed,
+            member.act,
+            episode.braked_before,
+        )
+    except Exception as exc:
+        member.episode = episode
+        _fail(pool, member, exc, report)
+        return
+    finally:
+        pool.release(member.slot)
+    report(EpisodeDone(metrics=metrics))
+
+
+def _fail(pool: WorldPool, member: _Member, exc: BaseException, report: Report) -> None:
+    """The member's episode failed: reported (the eval process re-runs it elsewhere or reports it missing)."""
+    episode = member.episode
+    assert episode is not None
+    member.episode = None
+    pool.release(member.slot)
+    log.warning("world %s: episode %d failed: %s", member.client.world_id, episode.episode_id, exc)
+    gone = isinstance(exc, ServerUnavailable)
+    report(EpisodeFailed(episode_id=episode.episode_id, error=f"{type(exc).__name__}: {exc}", server_gone=gone))
+    member.stopped = member.stopped or gone
+
+
+class _IdFeed:
+    """Episode ids from ``take`` without blocking the pool's thread: a source that blocks (the eval process's,
+    which hands out the next id only once an outcome came back) is read by a thread of its own, one id per ask."""
+
+    def __init__(self, take: Take) -> None:
+        self._ids: queue.Queue[int | None] = queue.Queue()
+        self._asks = threading.Semaphore(0)
+        self._asked = 0  # ids asked for and not yet polled
+        self.ended = False
+        threading.Thread(target=self._read, args=(take,), name="pool-episode-ids", daemon=True).start()
+
+    def _read(self, take: Take) -> None:
+        while True:
+            self._asks.acquire()
+            episode_id = take()
+            self._ids.put(episode_id)
+            if episode_id is None:
+                return
+
+    def ask(self, wanted: int) -> None:
+        """Have ``wanted`` ids asked for (the idle worlds' count)."""
+        while not self.ended and self._asked < wanted:
+            self._asked += 1
+            self._asks.release()
+
+    def poll(self) -> int | None:
+        """The next id if one is there; else None (``ended`` tells whether none will come)."""
+        if self.ended:
+            return None
+        try:
+            episode_id = self._ids.get_nowait()
+        except queue.Empty:
+            return None
+        self._asked -= 1
+        self.ended = episode_id is None
+        return episode_id
+
+    def wait(self) -> None:
+        """Until an id (or the end) is there to be polled."""
+        if self.ended:
+            return
+        self.ask(1)
+        episode_id = self._ids.get()
+        self._ids.put(episode_id)  # the only consumer is this thread: it stays first for the next poll
 
 
 def range_source(episodes: int) -> Take:
@@ -234,9 +501,11 @@ def collecting_report(progress: bool, total: int) -> tuple[Report, list[EpisodeM
     return report, done, failed
 
 
-def world_hellos(base_id: str, worlds: int, hello: WorldHello) -> list[WorldHello]:
-    """One hello per world: ``base_id`` alone for one world, ``base_id-k`` for several."""
+def world_hellos(base_id: str, worlds: int, hello: WorldHello, pool: bool = False) -> list[WorldHello]:
+    """One hello per world: ``base_id`` alone for one world, ``base_id-k`` for several; ``pool``: each names the
+    pool ``base_id-pool`` (see ``serve_pool``)."""
     if worlds < 1:
         raise ValueError(f"--worlds must be >= 1, got {worlds}")
     ids = [base_id] if worlds == 1 else [f"{base_id}-{k}" for k in range(worlds)]
-    return [hello.model_copy(update={"world_id": world_id}) for world_id in ids]
+    pool_id = f"{base_id}-pool" if pool else None
+    return [hello.model_copy(update={"world_id": world_id, "pool_id": pool_id}) for world_id in ids]

@@ -974,7 +974,8 @@ namespace Bcssn.Sim.Protocol
         /// <summary><c>max_message_bytes</c>: In (0, 2147483648]; required.</summary>
         public long MaxMessageBytes { get; set; }
         /// <summary>
-        /// <c>worlds</c>: worlds this server serves now (its load). In [0, 2147483647]; optional, default 0.
+        /// <c>worlds</c>: worlds this server serves now (its load); 0, meaning nothing, without the capability 'load'.
+        /// In [0, 2147483647]; optional, default 0.
         /// </summary>
         public long Worlds { get; set; } = 0;
 
@@ -1155,6 +1156,12 @@ namespace Bcssn.Sim.Protocol
         /// characters; optional: null is not sent.
         /// </summary>
         public string InstanceId { get; set; }
+        /// <summary>
+        /// <c>pool_id</c>: since 1.4: the pool that steps this world, whose ObservationBatch may then carry its steps
+        /// (on bcssn/v1/world/{pool_id}/server/{server_id}/batch); a batch from any other pool is refused for it.
+        /// Optional: null is not sent.
+        /// </summary>
+        public string PoolId { get; set; }
 
         /// <inheritdoc/>
         protected override void WriteBody(WireWriter w)
@@ -1165,6 +1172,7 @@ namespace Bcssn.Sim.Protocol
             w.Object("vehicle", Vehicle);
             w.Enum("perception", Perception);
             w.OptionalText("instance_id", InstanceId);
+            w.OptionalText("pool_id", PoolId);
         }
 
         /// <summary>Reads the object; an absent optional field is its default.</summary>
@@ -1179,6 +1187,7 @@ namespace Bcssn.Sim.Protocol
                 Vehicle = r.OptionalObject("vehicle", VehicleParams.Read) ?? new VehicleParams(),
                 Perception = r.Enum("perception", Perception.Privileged),
                 InstanceId = r.Text("instance_id", null),
+                PoolId = r.Text("pool_id", null),
             };
             read.OnRead(r);
             return read;
