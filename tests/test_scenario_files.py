@@ -406,3 +406,23 @@ def test_the_environment_stays_within_the_wire_bounds(tmp_path):
     text = MINIMAL.format(duration=10, column="E2", speed=10) + "environment: {road_grade_rad: 0.9}\n"
     with pytest.raises(ScenarioFileError, match=r":\d+: environment: road_grade_rad: Input should be less than"):
         load_scenario(write(tmp_path, text))
+
+
+@pytest.mark.slow
+def test_a_suite_runs_in_eval_with_its_weights(tmp_path):
+    write(tmp_path, SLOW_LEAD, "slow_lead.yaml")
+    suite = write(
+        tmp_path, "version: 1\nscenarios:\n  - {file: slow_lead.yaml, weight: 2}\n  - {name: cut_in}\n", "s.yaml"
+    )
+    result_path = tmp_path / "result.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "bcssn_sim.cli", "eval", "--planner", "constant-velocity", "--suite", str(suite)]
+        + ["--episodes", "3", "--worlds", "2", "--world-processes", "1", "--no-record", "--json", str(result_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr
+    episodes = json.loads(result_path.read_text())["episodes"]
+    assert [(e["scenario"], e["seed"]) for e in episodes] == [("slow_lead", 0), ("slow_lead", 1), ("cut_in", 2)]
