@@ -10,6 +10,8 @@ server again, says hello, resends the map and retries: the next step batches aga
 import logging
 import threading
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -84,23 +86,35 @@ class PoolClient:
     def step(self, observations: dict[int, Observation]) -> dict[int, Answer]:
         """The answer to each world's observation (keys: indices into ``clients``): an Action, or the ProtocolError
         that refused it. ServerUnavailable (from a world stepping alone) is raised."""
+        return self.step_with(
+            list(observations),
+            lambda indices: observation_batch(self.pool_id, [observations[i] for i in indices]),
+            observations.__getitem__,
+        )
+
+    def step_with(
+        self,
+        indices: list[int],
+        batch: Callable[[list[int]], ObservationBatch],
+        observation: Callable[[int], Observation],
+    ) -> dict[int, Answer]:
+        """``step`` for a caller that makes the batch itself (``batch(indices)``: the step of those worlds, in that
+        order) and a world's Observation only when it steps alone (``observation(index)``)."""
         by_server: dict[str, list[int]] = {}
-        for index in observations:
+        for index in indices:
             server = _batch_server(self.clients[index])
             if server is not None:
                 by_server.setdefault(server, []).append(index)
         answers: dict[int, Answer] = {}
-        for server_id, indices in by_server.items():
-            answers.update(self._batch(server_id, {i: observations[i] for i in indices}))
-        for index, observation in observations.items():
+        for server_id, grouped in by_server.items():
+            answers.update(self._batch(server_id, grouped, batch(grouped)))
+        for index in indices:
             if index not in answers:
-                answers[index] = self._alone(self.clients[index], observation)
+                answers[index] = self._alone(self.clients[index], observation(index))
         return answers
 
-    def _batch(self, server_id: str, observations: dict[int, Observation]) -> dict[int, Answer]:
+    def _batch(self, server_id: str, indices: list[int], message: ObservationBatch) -> dict[int, Answer]:
         """The worlds' answers from one batch to ``server_id``; those to retry alone are left out."""
-        indices = list(observations)
-        message = observation_batch(self.pool_id, list(observations.values()))
         client = self.clients[indices[0]]
         reply = client.query(keys.batch(self.pool_id, server_id), encode(message), self.query_timeout_s)
         if reply is None:
@@ -148,8 +162,22 @@ def _what(answer: ActionBatch | ErrorMessage) -> str:
     return f"{len(answer.worlds)} answers for another number of worlds"
 
 
-def observation_batch(pool_id: str, observations: list[Observation]) -> ObservationBatch:
-    """The pool's step: each observation's small fields, and all their agents as columns (rows in order)."""
+@dataclass(frozen=True)
+class AgentColumns:
+    """The agents of a batch's worlds as its columns (ObservationBatch's ``agent_*``) and each world's count."""
+
+    boxes: np.ndarray  # (N, 7) float64, AGENT_COLUMNS
+    track_ids: np.ndarray  # (N,) int32
+    labels: np.ndarray  # (N,) uint8, indices into AGENT_LABEL_CODES
+    counts: list[int]
+
+
+def observation_batch(
+    pool_id: str, observations: list[Observation], columns: AgentColumns | None = None
+) -> ObservationBatch:
+    """The pool's step: each observation's small fields, and all their agents as columns (rows in order), taken
+    from ``columns`` when given (``observations[i].agents`` is then not read) or else from the observations."""
+    columns = columns or agent_columns(observations)
     parts = [
         BatchObservation(
             world_id=obs.world_id,
@@ -159,19 +187,29 @@ def observation_batch(pool_id: str, observations: list[Observation]) -> Observat
             ego=obs.ego,
             environment=obs.environment,
             collisions=obs.collisions,
-            agent_count=len(obs.agents),
+            agent_count=count,
         )
-        for obs in observations
+        for obs, count in zip(observations, columns.counts, strict=True)
     ]
-    agents = [agent for obs in observations for agent in obs.agents]
     return ObservationBatch(
         pool_id=pool_id,
         worlds=parts,
-        agent_boxes=np.array(
+        agent_boxes=columns.boxes,
+        agent_track_ids=columns.track_ids,
+        agent_labels=columns.labels,
+    )
+
+
+def agent_columns(observations: list[Observation]) -> AgentColumns:
+    """The observations' agents as a batch's columns."""
+    agents = [agent for obs in observations for agent in obs.agents]
+    return AgentColumns(
+        boxes=np.array(
             [(a.x_m, a.y_m, a.yaw_rad, a.length_m, a.width_m, a.vx_mps, a.vy_mps) for a in agents], dtype=np.float64
         ).reshape(-1, 7),
-        agent_track_ids=np.array([a.track_id for a in agents], dtype=np.int32),
-        agent_labels=np.array([_LABEL_CODE[a.label] for a in agents], dtype=np.uint8),
+        track_ids=np.array([a.track_id for a in agents], dtype=np.int32),
+        labels=np.array([_LABEL_CODE[a.label] for a in agents], dtype=np.uint8),
+        counts=[len(obs.agents) for obs in observations],
     )
 
 

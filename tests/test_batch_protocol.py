@@ -11,7 +11,9 @@ from local_server import serve
 
 from bcssn_sim.run.worlds import (
     ClientOptions,
+    agent_columns_of,
     collecting_report,
+    pool_observations,
     range_source,
     serve_pool,
     serve_worlds,
@@ -268,6 +270,22 @@ def test_bad_batches_are_refused_typed_and_the_server_keeps_serving(server_endpo
             client.close()
 
 
+def test_a_pools_batch_from_its_arrays_is_the_batch_of_its_observations():
+    pool = WorldPool(4)
+    for slot in range(4):
+        pool.reset(slot, ("cut_in", "crossing", "fast_follower", "lead_brake")[slot], slot, episode_id=slot)
+    for _ in range(30):  # collisions and agents moved on the way
+        slots = [0, 2, 3, 1]
+        ids = [f"w-{s}" for s in slots]
+        arrays = pool.observation_arrays(slots)
+        made = pool_observations(arrays, ids)
+        full = [pool.observation(slot, world_id) for slot, world_id in zip(slots, ids, strict=True)]
+        assert made == [observation.model_copy(update={"agents": []}) for observation in full]
+        pooled = observation_batch("p", made, agent_columns_of(arrays))
+        assert encode(pooled) == encode(observation_batch("p", full))
+        pool.apply({slot: _hold(observation) for slot, observation in zip(slots, full, strict=True)})
+
+
 def test_a_pool_runs_the_same_episodes_as_per_world_threads(server_endpoint):
     _, endpoint = server_endpoint
     options = ClientOptions(connect=[endpoint], retry_deadline_s=30)
@@ -280,6 +298,10 @@ def test_a_pool_runs_the_same_episodes_as_per_world_threads(server_endpoint):
         else:
             serve_worlds(hellos, options, MockWorld, "all", 7, range_source(5), report)
         assert not failed
-        outcomes[mode] = sorted((m.episode_id, m.steps, m.miles, sorted(m.collisions.items())) for m in done)
+        outcomes[mode] = sorted(
+            (m.episode_id, m.steps, m.miles, sorted(m.collisions.items()), json.dumps(m.model_dump()["driving"]))
+            for m in done
+        )
     assert outcomes["pool"] == outcomes["threads"]
     assert [episode for episode, *_ in outcomes["pool"]] == [0, 1, 2, 3, 4]
+    assert all(driving != "null" for *_, driving in outcomes["pool"])  # the driving terms are compared too

@@ -7,8 +7,10 @@ both frames); its controls are zero because the kinematic ego follows the trajec
 """
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Generic, Protocol, TypeVar
+
+import numpy as np
 
 from bridge.convert import road_map_from_message, scene_from_observation, trajectory_to_world, waypoints
 from model.evaluation.driving import TraceRecorder, driving_terms
@@ -87,6 +89,12 @@ class EpisodeSteps(Generic[W]):
     def observe(self) -> Observation:
         observation = self.world.observation(self.world_id)
         self.trace.add(observation)
+        return observation
+
+    def observed_rows(self, observation: Observation, agent_rows: np.ndarray, labels: Sequence[str]) -> Observation:
+        """``observation`` is the world's now, its agents given as rows instead of objects (a world pool makes its
+        worlds' observations from its arrays: ``TraceRecorder.add_rows``)."""
+        self.trace.add_rows(observation, agent_rows, labels)
         return observation
 
     def acted(self, action: Action, latency_ms: float) -> None:

@@ -22,20 +22,33 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from bcssn_sim.run.dispatch import EpisodeDone, EpisodeFailed, encode_message
 from bridge.client import ServerUnavailable, WorldClient
-from bridge.pool_client import PoolClient, connect_all
+from bridge.pool_client import AgentColumns, PoolClient, connect_all, observation_batch
 from bridge.session import SharedSession
 from model.evaluation.episodes import EpisodeMetrics
-from model.scene import RoadMap
-from unity_protocol.messages import Action, EpisodeEnd, Observation, ServerInfo, WorldHello
+from model.scene import AGENT_CLASSES, RoadMap
+from unity_protocol.messages import (
+    AGENT_COLUMNS,
+    AGENT_LABEL_CODES,
+    Action,
+    AgentLabel,
+    EgoState,
+    EpisodeEnd,
+    Observation,
+    ObservationBatch,
+    ServerInfo,
+    WorldHello,
+)
 from world.fallback import BrakeOnPlannerError
 from world.loop import Act, EpisodeSteps, run_episode
-from world.pool import WorldPool
+from world.pool import ObservationArrays, WorldPool
 from world.recording import EpisodeRecorder
 from world.scenarios import episode_spec
 from world.sim import MockWorld
@@ -303,16 +316,20 @@ def _step_pool(
         ids.ask(len(idle))
         for member in idle:
             _start(pool, member, scenario, seed, ids, report)
-        running = [m for m in members if m.episode is not None]
+        running = [(i, m) for i, m in enumerate(members) if m.episode is not None]
         if not running:
             if ids.ended or all(m.stopped for m in members):
                 return
             ids.wait()
             continue
-        observations = {i: m.episode.steps.observe() for i, m in enumerate(members) if m.episode is not None}
+        observations, columns = _observe(pool, running)
         started = time.perf_counter()
         try:
-            answers = pool_client.step(observations)
+            answers = pool_client.step_with(
+                list(observations),
+                partial(_batch_of, pool_client.pool_id, observations, columns),
+                lambda index: pool.observation(members[index].slot, members[index].client.world_id),
+            )
         except ServerUnavailable as exc:
             for index in observations:
                 _fail(pool, members[index], exc, report)
@@ -335,6 +352,109 @@ def _step_pool(
                 member.episode.steps.applied()
                 if pool.done(member.slot):
                     _finish(pool, member, report)
+
+
+def _observe(pool: WorldPool, running: list[tuple[int, _Member]]) -> tuple[dict[int, Observation], AgentColumns]:
+    """The running (index, member) pairs' observations, without agent objects (their agents go to the episodes'
+    traces as rows, and to the batch as the returned columns), made from the pool's arrays at once."""
+    arrays = pool.observation_arrays([m.slot for _, m in running])
+    made = pool_observations(arrays, [m.client.world_id for _, m in running])
+    columns = agent_columns_of(arrays)
+    rows = np.column_stack([columns.boxes, arrays.agents_track_id])
+    names = _CLASS_NAMES[arrays.agents_class].tolist()
+    bounds = arrays.agent_offsets.tolist()
+    observations = {}
+    for k, ((index, member), observation) in enumerate(zip(running, made, strict=True)):
+        assert member.episode is not None
+        agents = slice(bounds[k], bounds[k + 1])
+        observations[index] = member.episode.steps.observed_rows(observation, rows[agents], names[agents])
+    return observations, columns
+
+
+_CLASS_NAMES = np.array(AGENT_CLASSES)
+_CODE_OF_CLASS = np.array([AGENT_LABEL_CODES.index(AgentLabel(name)) for name in AGENT_CLASSES], dtype=np.uint8)
+
+
+def _batch_of(
+    pool_id: str, observations: dict[int, Observation], columns: AgentColumns, indices: list[int]
+) -> ObservationBatch:
+    """The batch of ``indices`` (the pool's worlds served by one server): all of them in the usual case."""
+    order = list(observations)
+    if indices == order:
+        return observation_batch(pool_id, [observations[i] for i in indices], columns)
+    starts = np.cumsum([0, *columns.counts]).tolist()
+    spans = {index: range(starts[k], starts[k + 1]) for k, index in enumerate(order)}
+    rows = np.array([row for index in indices for row in spans[index]], dtype=np.int64)
+    subset = AgentColumns(
+        columns.boxes[rows], columns.track_ids[rows], columns.labels[rows], [len(spans[i]) for i in indices]
+    )
+    return observation_batch(pool_id, [observations[i] for i in indices], subset)
+
+
+def agent_columns_of(arrays: ObservationArrays) -> AgentColumns:
+    """The slots' agents as an ObservationBatch's columns, straight from the pool's arrays."""
+    boxes = np.column_stack(
+        [arrays.agents_xy_m, arrays.agents_yaw_rad, arrays.agents_extent_m, arrays.agents_velocity_mps]
+    )
+    return AgentColumns(
+        boxes=boxes.astype(np.float64).reshape(-1, len(AGENT_COLUMNS)),
+        track_ids=arrays.agents_track_id.astype(np.int32),
+        labels=_CODE_OF_CLASS[arrays.agents_class],
+        counts=np.diff(arrays.agent_offsets).tolist(),
+    )
+
+
+def pool_observations(arrays: ObservationArrays, world_ids: list[str]) -> list[Observation]:
+    """What ``WorldPool.observation`` gives for each slot of ``arrays``, the same fields and numbers but **no
+    agents** (``agents`` is empty: a pooled world's agents travel as arrays; a pydantic object per agent was most of
+    a pooled world's step). Tests compare them with ``WorldPool.observation``."""
+    egos = zip(
+        arrays.ego_xy_m.tolist(),
+        arrays.ego_yaw_rad.tolist(),
+        arrays.ego_extent_m.tolist(),
+        arrays.ego_velocity_mps.tolist(),
+        arrays.ego_yaw_rate_radps.tolist(),
+        arrays.ego_steering_rad.tolist(),
+        strict=True,
+    )
+    return [
+        Observation(
+            world_id=world_id,
+            episode_id=episode_id,
+            step=step,
+            sim_time_s=sim_time_s,
+            ego=EgoState(
+                x_m=x,
+                y_m=y,
+                yaw_rad=yaw,
+                vx_mps=vx,
+                vy_mps=vy,
+                yaw_rate_radps=yaw_rate,
+                steering_rad=steering,
+                length_m=length,
+                width_m=width,
+            ),
+            environment=environment,
+            collisions=list(collisions),
+        )
+        for world_id, episode_id, step, sim_time_s, (
+            (x, y),
+            yaw,
+            (length, width),
+            (vx, vy),
+            yaw_rate,
+            steering,
+        ), environment, collisions in zip(
+            world_ids,
+            arrays.episode_id.tolist(),
+            arrays.step.tolist(),
+            arrays.sim_time_s.tolist(),
+            egos,
+            arrays.environment,
+            arrays.collisions,
+            strict=True,
+        )
+    ]
 
 
 def _start(pool: WorldPool, member: _Member, scenario: str, seed: int, ids: "_IdFeed", report: Report) -> None:

@@ -54,7 +54,7 @@ Composite scores, both always shown with their terms:
 
 from abc import ABC, abstractmethod
 from bisect import bisect_right
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from itertools import chain
@@ -193,14 +193,23 @@ class TraceRecorder:
     _extent: tuple[float, float] = (4.5, 1.9)
 
     def add(self, observation: Observation) -> None:
-        ego, agents, step = observation.ego, observation.agents, len(self._times)
+        fields = list(map(vars, observation.agents))
+        self._add(observation, len(fields), chain.from_iterable(map(_AGENT_ROW, fields)), map(_AGENT_LABEL, fields))
+
+    def add_rows(self, observation: Observation, agent_rows: np.ndarray, labels: Sequence[str]) -> None:
+        """``add`` for an observation whose agents come as rows instead (a world pool's, made from its arrays
+        without an object per agent; ``observation.agents`` is not read): ``agent_rows`` (N, 8) x_m, y_m, yaw_rad,
+        length_m, width_m, vx_mps, vy_mps, track_id, and their labels (model.scene.AGENT_CLASSES names)."""
+        self._add(observation, len(labels), agent_rows.ravel().tolist(), labels)
+
+    def _add(self, observation: Observation, count: int, rows: Iterable[float], labels: Iterable[str]) -> None:
+        ego, step = observation.ego, len(self._times)
         self._times.append(observation.sim_time_s)
         self._ego.extend(_EGO_ROW(vars(ego)))
         self._extent = (ego.length_m, ego.width_m)
-        self._counts.append(len(agents))
-        fields = list(map(vars, agents))
-        self._agents.extend(chain.from_iterable(map(_AGENT_ROW, fields)))
-        self._labels.extend(map(_AGENT_LABEL, fields))
+        self._counts.append(count)
+        self._agents.extend(rows)
+        self._labels.extend(labels)
         for event in observation.collisions:
             self._collisions.append((step, event.track_id, CollisionType(event.type)))
 
