@@ -1,8 +1,8 @@
 """The mock world's own step, without Zenoh or a server: CPU time per step of ``MockWorld.observation`` +
 ``apply`` + the Observation's wire encoding (what a world process spends per step besides waiting), with the
 constant-velocity planner's action (or ``--planner``'s) computed in-process and not counted. Each round also
-hashes every encoded Observation and every episode's metrics: the digests of both trees must be equal (outcomes
-bit-identical), else the bench exits 1.
+hashes every encoded Observation (its protocol version blanked) and every episode's metrics: the digests of both
+trees must be equal (outcomes bit-identical), else the bench exits 1.
 
 ``--baseline-tree DIR`` (a checkout of an earlier commit): rounds alternate between DIR's code and this tree's,
 each round in a fresh process, so both see the same machine load; the ratio of the medians is printed.
@@ -34,9 +34,18 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from model.evaluation.episodes import EpisodeMetrics
     from model.scene import RoadMap
+    from unity_protocol.messages import Observation
 
 # The episode's outcome, in fields every tree's EpisodeMetrics has (later trees add fields, e.g. braked_steps).
 _OUTCOME = {"scenario", "seed", "episode_id", "steps", "miles", "collisions"}
+
+
+def _versionless(observation: "Observation") -> bytes:
+    """The observation's encoding with its protocol version blanked (not timed): the digest compares the numbers
+    of two trees whose protocol versions differ (1.3.0 before issue 30's batches, 1.4.0 after)."""
+    from unity_protocol.codec import encode
+
+    return encode(observation.model_copy(update={"protocol_version": ""}))
 
 
 def _outcome(metrics: "EpisodeMetrics") -> bytes:
@@ -62,9 +71,9 @@ def measure(episodes: int, planner_name: str = "constant-velocity") -> tuple[flo
         while not world.done:
             started = time.process_time()
             observation = world.observation("bench")
-            wire = encode(observation)
+            encode(observation)  # timed: what the world process sends
             spent += time.process_time() - started
-            digest.update(wire)
+            digest.update(_versionless(observation))
             action = plan_action(planner, observation, road_map)
             started = time.process_time()
             world.apply(action)
@@ -109,11 +118,12 @@ def measure_pool(episodes: int, planner_name: str, size: int) -> tuple[float, fl
         actions = {}
         started = time.process_time()
         observations = {slot: pool.observation(slot, "bench") for slot in running}
-        encoded = {slot: encode(observation) for slot, observation in observations.items()}
+        for observation in observations.values():
+            encode(observation)  # timed: what the world process sends
         spent += time.process_time() - started
-        for slot, wire in encoded.items():
-            wires[running[slot][0]].append(wire)
-            actions[slot] = plan_action(planner, observations[slot], running[slot][1])
+        for slot, observation in observations.items():
+            wires[running[slot][0]].append(_versionless(observation))
+            actions[slot] = plan_action(planner, observation, running[slot][1])
         started = time.process_time()
         pool.observation_arrays(list(actions))
         arrays += time.process_time() - started
