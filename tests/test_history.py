@@ -143,6 +143,22 @@ def test_a_planner_gets_the_history_it_declares_or_its_raster_draws():
     assert planner_history(Vectorized()) == HistoryRequest(9, 1)
 
 
+def test_a_worlds_history_0_raster_is_replaced_by_one_drawn_with_the_history():
+    planner = RasterPlanner(RasterConfig(history_num_frames=2))
+    sent = np.zeros((224, 224, 5), dtype=np.float32)  # what a world may send: the wire's history-0 shape
+    past = (scene(0.1, -1.0, [5.0]),)
+    item = planning_input(planner, scene(0.2, 0.0, [6.0]), EMPTY_MAP, raster=sent, history=past)
+    assert item.raster is not None and item.raster.shape == (224, 224, 9) and item.raster[..., 1].any()
+    own = planning_input(RasterPlanner(DEFAULT_CONFIG), scene(0.2, 0.0, [6.0]), EMPTY_MAP, raster=sent)
+    assert own.raster is sent, "a history-0 planner still plans on the world's raster"
+
+
+def test_dagger_refuses_history_it_cannot_collect(tmp_path, capsys):
+    argv = tiny_train_argv("bcssn", tmp_path / "none.zarr", tmp_path / "run")
+    assert run_train([*argv, "--dagger-rounds", "1", "--history-frames", "2"]) == 2
+    assert "--history-frames" in capsys.readouterr().out
+
+
 def test_raster_specs_record_the_history_and_old_specs_read_as_history_zero():
     config = RasterConfig(style="l5kit", history_num_frames=3, history_step_size=2)
     spec = raster_spec(config)
