@@ -53,10 +53,23 @@ class StepResult:
     safety: SafetyVerdict | None
     scene: SceneFrame
     raster: np.ndarray | None
-    forces_n: dict[str, float]
+    vehicle_state: VehicleState  # what the controls were computed from
+    vehicle: VehicleParams
     controller_memory: ControllerMemory
     displacement_m: tuple[float, float] | None = None  # (ADE, FDE) against the reference planner's plan
     safety_checks: tuple[str, ...] = ()  # what made the safety layer replace the plan (SafetyDecision.checks)
+
+    @cached_property
+    def forces_n(self) -> dict[str, float]:
+        """The controls' forces and the resistances at the vehicle now (N), computed when asked (the recorder)."""
+        forces = vehicle_forces(self.vehicle_state, self.controls, self.vehicle, self.observation.environment)
+        return {
+            "drive": forces.drive_n,
+            "brake": forces.brake_n,
+            "drag": forces.drag_n,
+            "rolling": forces.rolling_n,
+            "grade": forces.grade_n,
+        }
 
     @cached_property
     def action(self) -> Action:
@@ -142,14 +155,6 @@ class PlanningPipeline:
         control: ControlResult,
     ) -> StepResult:
         obs = request.observation
-        forces = vehicle_forces(state, control.controls, request.vehicle, obs.environment)
-        forces_n = {
-            "drive": forces.drive_n,
-            "brake": forces.brake_n,
-            "drag": forces.drag_n,
-            "rolling": forces.rolling_n,
-            "grade": forces.grade_n,
-        }
         return StepResult(
             observation=obs,
             trajectory_ego=trajectory,
@@ -161,7 +166,8 @@ class PlanningPipeline:
             else SafetyVerdict(action=decision.action, reason=bounded(decision.reason, 256), ttc_s=decision.ttc_s),
             scene=scene,
             raster=raster,
-            forces_n=forces_n,
+            vehicle_state=state,
+            vehicle=request.vehicle,
             controller_memory=control.memory,
             safety_checks=() if decision is None else decision.checks,
         )
