@@ -87,6 +87,17 @@ def test_staggered_episodes_in_a_pool_of_five_are_each_a_lone_world(alone):
     assert _pooled(pool, schedule) == alone
 
 
+def test_a_pool_that_forgets_its_path_registry_at_every_reset_still_steps_as_a_lone_world(alone, monkeypatch):
+    """The registry of path geometries starts again (renumbering every running slot's paths, re-laying the
+    table) when it is full: at a limit of 1 that happens at every reset, with episodes running beside."""
+    import world.pool
+
+    monkeypatch.setattr(world.pool, "MAX_REGISTERED_PATHS", 1)
+    pool = WorldPool(3)
+    schedule = {0: [(1, 0)], 9: [(0, 1), (2, 2)], 1 + STEPS: [(1, 3)]}
+    assert _pooled(pool, schedule) == alone
+
+
 def test_a_dynamic_ego_in_a_pool_steps_as_in_a_lone_world():
     vehicle = VehicleParams()
     controls = Controls(drive_force_n=900.0, brake_force_n=0.0, steering_rad=0.01)

@@ -60,6 +60,9 @@ from world.traffic import Boxes, TrafficLayout, TrafficState, initial_state, lay
 # A region's row count grows in steps of this many agents (a scenario with more agents than any before
 # re-lays the whole table, which is per-episode work; steps of 8 make that rare).
 _CAPACITY_STEP = 8
+# The registry of path geometries starts again from the running episodes' paths once it holds this many (the
+# suite's scenarios share 5; a tree over a few hundred paths' points still builds in milliseconds).
+MAX_REGISTERED_PATHS = 256
 
 
 class IdleSlotError(RuntimeError):
@@ -99,8 +102,8 @@ def _path_key(path: Path) -> bytes:
 
 
 class _PathRegistry:
-    """Every distinct path geometry the pool has seen, in one ``PathBundle`` (numbering stable: new paths are
-    appended). The suite's scenarios use a handful of the town's lanes, so it stays small."""
+    """Every distinct path geometry the pool has seen since it last started again, in one ``PathBundle``
+    (numbering stable: new paths are appended). The suite's scenarios use a handful of the town's lanes."""
 
     def __init__(self) -> None:
         self._number: dict[bytes, int] = {}
@@ -168,8 +171,9 @@ class WorldPool:
         scenario = make_scenario(scenario_name, seed)
         table = scenario.agent_table
         count, paths = len(table.specs), table.paths.paths
-        # the ego's path too, so that the bundle has a path for empty rows even in a pool of empty roads
-        numbers = self._registry.numbers((*paths, scenario.ego_path))[: len(paths)]
+        if len(self._registry.bundle.paths) >= MAX_REGISTERED_PATHS:
+            self._forget_paths()
+        numbers = self._register(scenario)
         self._layout.paths = self._registry.bundle
         if count > self._layout.capacity or len(paths) > self._layout.path_capacity:
             self._grow(count, len(paths))
@@ -396,12 +400,27 @@ class WorldPool:
 
     # -- bookkeeping ----------------------------------------------------------------------------------------
 
+    def _register(self, scenario: Scenario) -> np.ndarray:
+        """(P,) the registry numbers of the scenario's distinct agent paths, in its table's order (the ego's path
+        is registered too, so that the bundle has a path for empty rows even in a pool of empty roads)."""
+        paths = scenario.agent_table.paths.paths
+        return self._registry.numbers((*paths, scenario.ego_path))[: len(paths)]
+
+    def _forget_paths(self) -> None:
+        """Start the path registry again from the running episodes' paths: scenarios with path geometries of
+        their own would otherwise grow it without end."""
+        self._registry = _PathRegistry()
+        for slot, scenario in enumerate(self._scenario):
+            if scenario is not None:
+                self._path_numbers[slot] = self._register(scenario)
+        self._grow(0, 0)
+
     def _grow(self, count: int, paths: int) -> None:
-        """Re-lay the table for worlds of up to ``count`` agents on ``paths`` distinct paths (rare)."""
+        """Re-lay the table for worlds of up to ``count`` agents on ``paths`` distinct paths (rare), on the
+        registry's bundle as it is now."""
         old, capacity = self._layout, max(self._layout.capacity, -(-count // _CAPACITY_STEP) * _CAPACITY_STEP)
         layout = TrafficLayout(self.size, capacity, max(old.path_capacity, paths), self._registry.bundle)
-        for slot in np.flatnonzero(self._active).tolist():
-            scenario = self._scenario[slot]
+        for slot, scenario in enumerate(self._scenario):
             if scenario is not None:
                 layout.write(slot, scenario.agent_table, self._path_numbers[slot])
         traffic, counted = _empty_traffic(self.size * capacity), np.ones(self.size * capacity, dtype=bool)
