@@ -11,6 +11,7 @@ from bridge.convert import trajectory_array
 from model.planners.constant_velocity import ConstantVelocityPlanner
 from unity_protocol.codec import encode
 from unity_protocol.messages import Action, Controls, VehicleParams
+from world.camera import CameraConfig
 from world.ego import DynamicEgo
 from world.loop import plan_action
 from world.pool import IdleSlotError, WorldPool
@@ -104,6 +105,18 @@ def test_a_dynamic_ego_in_a_pool_steps_as_in_a_lone_world():
     expected = _alone(1, MockWorld(vehicle, DynamicEgo(vehicle)), controls)
     got = _pooled(WorldPool(3, vehicle, DynamicEgo(vehicle)), {0: [(2, 1)]}, controls)
     assert got == {1: expected}
+
+
+def test_a_pooled_camera_draws_the_noise_a_lone_worlds_camera_draws():
+    camera = CameraConfig(pixel_noise_px=2.0)
+    world, pool = MockWorld(camera=camera), WorldPool(2, camera=camera)
+    world.reset("crossing", 5, 0)
+    pool.reset(1, "crossing", 5, 0)
+    for _ in range(20):
+        alone, pooled = world.observation("w"), pool.observation(1, "w")
+        assert alone.camera is not None and alone.camera.detections and encode(alone) == encode(pooled)
+        world.apply(_action(alone, world.road_map))
+        pool.apply({1: _action(pooled, pool.road_map(1))})
 
 
 def test_observation_arrays_carry_what_the_observations_carry():
