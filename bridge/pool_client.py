@@ -27,12 +27,10 @@ from unity_protocol.messages import (
     ActionBatch,
     BatchAction,
     BatchObservation,
-    Controls,
     ErrorMessage,
     Observation,
     ObservationBatch,
     ServerInfo,
-    Waypoint,
 )
 
 log = logging.getLogger(__name__)
@@ -227,22 +225,24 @@ def actions_of(batch: ActionBatch) -> list[Answer]:
 
 
 def _action(entry: BatchAction, batch: ActionBatch, row: int) -> Action:
+    """World ``entry``'s Action from its rows: one validation of the whole message (pydantic's core makes its 24
+    waypoints faster than Python makes them unvalidated, model_construct)."""
     drive, brake, steering = batch.controls[row].tolist()
-    assert entry.episode_id is not None and entry.step is not None  # a planned entry has them (BatchAction)
-    return Action.model_construct(
-        protocol_version=batch.protocol_version,
-        kind="action",
-        world_id=entry.world_id,
-        episode_id=entry.episode_id,
-        step=entry.step,
-        dt_s=TRAJECTORY_DT_S,
-        trajectory_ego=_waypoints(batch.trajectory_ego[row]),
-        trajectory_world=_waypoints(batch.trajectory_world[row]),
-        controls=Controls.model_construct(drive_force_n=drive, brake_force_n=brake, steering_rad=steering),
-        planner_latency_ms=entry.planner_latency_ms,
-        safety=entry.safety,
+    return Action.model_validate(
+        {
+            "protocol_version": batch.protocol_version,
+            "world_id": entry.world_id,
+            "episode_id": entry.episode_id,
+            "step": entry.step,
+            "dt_s": TRAJECTORY_DT_S,
+            "trajectory_ego": _waypoints(batch.trajectory_ego[row]),
+            "trajectory_world": _waypoints(batch.trajectory_world[row]),
+            "controls": {"drive_force_n": drive, "brake_force_n": brake, "steering_rad": steering},
+            "planner_latency_ms": entry.planner_latency_ms,
+            "safety": entry.safety,
+        }
     )
 
 
-def _waypoints(rows: np.ndarray) -> list[Waypoint]:
-    return [Waypoint.model_construct(x_m=x, y_m=y, yaw_rad=yaw) for x, y, yaw in rows.tolist()]
+def _waypoints(rows: np.ndarray) -> list[dict[str, float]]:
+    return [{"x_m": x, "y_m": y, "yaw_rad": yaw} for x, y, yaw in rows.tolist()]

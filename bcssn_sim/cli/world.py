@@ -93,7 +93,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         type=world_count,
         default=1,
         metavar="T",
-        help="worlds in this process (threads sharing one Zenoh session, each with world id WORLD_ID-k)",
+        help="worlds in this process, each with world id WORLD_ID-k, on one Zenoh session: one pool (WorldPool, "
+        "one ObservationBatch per step, pool id WORLD_ID-pool) for privileged perception without --record, else a "
+        "thread per world",
     )
     parser.add_argument(
         "--episodes-from-stdin",
