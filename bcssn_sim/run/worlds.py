@@ -15,6 +15,7 @@ alone, so that an episode's outcome does not depend on which world ran it, or ho
   recording, or ``--no-pool``).
 """
 
+import bisect
 import logging
 import queue
 import sys
@@ -517,6 +518,7 @@ class _IdFeed:
         self._ids: queue.Queue[int | None] = queue.Queue()
         self._asks = threading.Semaphore(0)
         self._asked = 0  # ids asked for and not yet polled
+        self._waited: list[int | None] = []  # what ``wait`` took off the queue, polled first
         self.ended = False
         threading.Thread(target=self._read, args=(take,), name="pool-episode-ids", daemon=True).start()
 
@@ -538,21 +540,23 @@ class _IdFeed:
         """The next id if one is there; else None (``ended`` tells whether none will come)."""
         if self.ended:
             return None
-        try:
-            episode_id = self._ids.get_nowait()
-        except queue.Empty:
-            return None
+        if self._waited:
+            episode_id = self._waited.pop()
+        else:
+            try:
+                episode_id = self._ids.get_nowait()
+            except queue.Empty:
+                return None
         self._asked -= 1
         self.ended = episode_id is None
         return episode_id
 
     def wait(self) -> None:
         """Until an id (or the end) is there to be polled."""
-        if self.ended:
+        if self.ended or self._waited:
             return
         self.ask(1)
-        episode_id = self._ids.get()
-        self._ids.put(episode_id)  # the only consumer is this thread: it stays first for the next poll
+        self._waited.append(self._ids.get())  # not put back in the queue: behind the end it would be lost
 
 
 def range_source(episodes: int) -> Take:
@@ -604,7 +608,8 @@ def stdout_report() -> Report:
 
 
 def collecting_report(progress: bool, total: int) -> tuple[Report, list[EpisodeMetrics], list[EpisodeFailed]]:
-    """A report that keeps the outcomes in lists (and shows a progress bar)."""
+    """A report that keeps the outcomes in lists, the finished episodes in id order whichever world finished first
+    (a pool's worlds finish in step order), and shows a progress bar."""
     done: list[EpisodeMetrics] = []
     failed: list[EpisodeFailed] = []
     lock = threading.Lock()
@@ -613,7 +618,7 @@ def collecting_report(progress: bool, total: int) -> tuple[Report, list[EpisodeM
     def report(message: EpisodeDone | EpisodeFailed) -> None:
         with lock:
             if isinstance(message, EpisodeDone):
-                done.append(message.metrics)
+                bisect.insort(done, message.metrics, key=lambda metrics: metrics.episode_id)
             else:
                 failed.append(message)
             bar.update()
