@@ -86,8 +86,8 @@ def _check_node(node: ast.AST, text: str) -> None:
 def expression_names(text: str) -> set[str]:
     """The values an expression reads (function names excluded)."""
     tree = parse_expression(text)
-    called = {id(n.func) for n in ast.walk(tree) if isinstance(n, ast.Call)}
-    return {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and id(n) not in called}
+    called = [n.func for n in ast.walk(tree) if isinstance(n, ast.Call)]
+    return {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and not any(n is f for f in called)}
 
 
 def evaluate_expression(text: str, values: dict[str, float]) -> float:
