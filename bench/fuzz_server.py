@@ -28,7 +28,7 @@ from bridge.session import open_session  # noqa: E402
 from unity_protocol import keys  # noqa: E402
 from unity_protocol.codec import decode, encode  # noqa: E402
 from unity_protocol.fuzz import CATEGORIES, cases  # noqa: E402
-from unity_protocol.messages import ErrorMessage, WorldHello  # noqa: E402
+from unity_protocol.messages import ErrorMessage, ServerInfo, WorldHello  # noqa: E402
 from world.probe import probe_map, probe_observation  # noqa: E402
 
 
@@ -74,17 +74,18 @@ def fuzz(endpoint: str, per_category: int, seed: int, timeout_s: float) -> dict[
         for leaf in ("hello", "map"):
             message = WorldHello(world_id="fuzz") if leaf == "hello" else probe_map("fuzz")
             list(session.get(keys.scoped("fuzz", None, leaf), payload=encode(message), timeout=timeout_s))
+        (info,) = [decode(r.ok.payload.to_bytes()) for r in session.get(keys.SERVER_INFO, timeout=timeout_s) if r.ok]
+        assert isinstance(info, ServerInfo)
         for case in cases(per_category, "fuzz", seed):
-            key = keys.SERVER_INFO if case.leaf == "info" else keys.scoped(case.world_id, None, case.leaf)
             answers = [
                 r.ok.payload.to_bytes()
-                for r in session.get(key, payload=case.payload, timeout=timeout_s)
+                for r in session.get(case.key(info.server_id), payload=case.payload, timeout=timeout_s)
                 if r.ok is not None
             ]
             if not answers:
                 outcome = "unanswered"
             else:
-                message = decode(answers[0])
+                message = case.decode_reply(answers[0])
                 outcome = message.code.value if isinstance(message, ErrorMessage) else message.kind
             results[case.category][outcome] = results[case.category].get(outcome, 0) + 1
     finally:

@@ -339,10 +339,6 @@ def replies_on_all_servers(endpoint: str) -> list[ServerInfo]:
         session.close()
 
 
-def fuzz_key(case) -> str:
-    return keys.SERVER_INFO if case.leaf == "info" else keys.scoped(case.world_id, None, case.leaf)
-
-
 def test_a_seeded_fuzz_campaign_is_answered_case_by_case_while_a_world_steps(server, good, raw_session):
     from unity_protocol.fuzz import CATEGORIES, cases
 
@@ -351,7 +347,11 @@ def test_a_seeded_fuzz_campaign_is_answered_case_by_case_while_a_world_steps(ser
     server.settings = server.settings.model_copy(update={"batch_window_ms": 0.0})  # hundreds of queries: no company
     answered: dict[str, dict[str, int]] = {name: {} for name in CATEGORIES}
     for i, case in enumerate(cases(40, "fuzz", seed=1)):
-        answer = replies(raw_session, fuzz_key(case), case.payload, timeout_s=15.0)
+        answer = [
+            case.decode_reply(r.ok.payload.to_bytes())
+            for r in raw_session.get(case.key(server.server_id), payload=case.payload, timeout=15.0)
+            if r.ok is not None
+        ]
         assert len(answer) == 1, (case.category, case.payload[:80])
         assert not isinstance(answer[0], Action), (case.category, case.payload[:80])
         code = answer[0].code.value if isinstance(answer[0], ErrorMessage) else type(answer[0]).__name__

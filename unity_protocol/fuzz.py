@@ -10,8 +10,10 @@ import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
-from unity_protocol.codec import MAGIC, encode
-from unity_protocol.messages import EgoState, Observation
+from unity_protocol import keys
+from unity_protocol.codec import MAGIC, decode, decode_batch_reply, encode
+from unity_protocol.golden import batch_golden_messages
+from unity_protocol.messages import EgoState, Message, Observation
 
 _Case = Callable[[random.Random, str], bytes]
 
@@ -19,9 +21,22 @@ _Case = Callable[[random.Random, str], bytes]
 @dataclass(frozen=True)
 class FuzzCase:
     category: str
-    leaf: str  # hello | map | step | episode | info
-    world_id: str  # the id in the key (may be invalid on purpose)
+    leaf: str  # hello | map | step | episode | info | batch
+    world_id: str  # the id in the key (may be invalid on purpose); a batch's pool id
     payload: bytes
+
+    def key(self, server_id: str) -> str:
+        """Where the case goes: the shared info key; a batch on the server's own pool key (pools are server-scoped
+        only); anything else on the world's unscoped key."""
+        if self.leaf == "info":
+            return keys.SERVER_INFO
+        if self.leaf == "batch":
+            return keys.batch(self.world_id, server_id)
+        return keys.scoped(self.world_id, None, self.leaf)
+
+    def decode_reply(self, payload: bytes) -> Message:
+        """The answer, as the sender of such a message reads it (a batch is answered by a batch or a refusal)."""
+        return decode_batch_reply(payload) if self.leaf == "batch" else decode(payload)
 
 
 def frame(header: object, tail: bytes = b"") -> bytes:
@@ -151,6 +166,48 @@ def _identity(rng: random.Random, world_id: str) -> bytes:
     return _with_body(rng, world_id, {"world_id": rng.choice(["", "x" * 65, "a b", "a/b", "*", "other-world", 7])})
 
 
+_BIG = "<a 5000-digit number>"
+
+
+def _valid_batch(pool_id: str) -> tuple[dict, bytes]:
+    """The header and array bytes of a valid two-world ObservationBatch of ``pool_id`` (the golden one's worlds,
+    renamed): its worlds never said hello in that pool, so even unbroken it plans nothing."""
+    golden = batch_golden_messages()["observation_batch"]
+    assert hasattr(golden, "worlds")
+    worlds = [w.model_copy(update={"world_id": f"{pool_id}-{i}"}) for i, w in enumerate(golden.worlds)]
+    wire = encode(golden.model_copy(update={"pool_id": pool_id, "worlds": worlds}))
+    (length,) = struct.unpack_from("<I", wire, 4)
+    return json.loads(wire[8 : 8 + length].decode()), wire[8 + length :]
+
+
+def _batch(rng: random.Random, pool_id: str) -> bytes:
+    header, tail = _valid_batch(pool_id)
+    body, arrays = header["body"], header["arrays"]
+    first = body["worlds"][0]
+    nan_row = struct.pack("<d", float("nan")) + tail[8:]
+    changes: list[Callable[[], None]] = [
+        lambda: first.update(agent_count=rng.choice([-1, 10**6, "2", True, 2.5, _BIG])),
+        lambda: first.update(world_id=rng.choice(["", "*", "a/b", "x" * 65, 7])),
+        lambda: first["ego"].update(x_m=rng.choice([1e300, "1", None, _BIG])),
+        lambda: first.update(step=rng.choice([-1, 2**40, True])),
+        lambda: body.update(worlds=[]),
+        lambda: body.update(worlds=[first] * 300),
+        lambda: body.update(worlds=[first, first]),
+        lambda: body.update(pool_id=rng.choice(["other", "", "a/b"])),
+        lambda: body.update(agent_boxes=rng.choice([None, [1.0] * 7, {"$array": 99}])),
+        lambda: arrays[0].update(dtype=rng.choice(["float32", "int64", "float16"])),
+        lambda: arrays[0].update(shape=rng.choice([[2, 6], [3, 7], [2**31, 7], [-2, 7]])),
+        lambda: arrays[0].update(nbytes=arrays[0]["nbytes"] + rng.choice([-8, 8, 10**12])),
+        lambda: arrays.pop(),
+        lambda: body.update(extra=1),
+    ]
+    if rng.random() < 0.25:
+        return frame(header, nan_row)  # a NaN in the first agent's x
+    rng.choice(changes)()
+    # a 5,000-digit number is written into the text: Python's own JSON refuses to write one
+    return frame(json.dumps(header).replace(json.dumps(_BIG), "9" * 5000).encode(), tail)
+
+
 CATEGORIES: dict[str, _Case] = {
     "framing": _framing,
     "json": _json,
@@ -159,8 +216,11 @@ CATEGORIES: dict[str, _Case] = {
     "arrays": _arrays,
     "values": _values,
     "identity": _identity,
+    "batch": _batch,
 }
 LEAVES = ("hello", "map", "step", "episode", "info")
+CATEGORY_LEAVES = {"batch": ("batch",)}
+"""Categories sent to their own leaves only (a batch means nothing on another key); the others go to any of LEAVES."""
 
 
 def cases(count_per_category: int, world_id: str, seed: int = 0) -> Iterator[FuzzCase]:
@@ -168,4 +228,4 @@ def cases(count_per_category: int, world_id: str, seed: int = 0) -> Iterator[Fuz
     rng = random.Random(seed)
     for _ in range(count_per_category):
         for name, make in CATEGORIES.items():
-            yield FuzzCase(name, rng.choice(LEAVES), world_id, make(rng, world_id))
+            yield FuzzCase(name, rng.choice(CATEGORY_LEAVES.get(name, LEAVES)), world_id, make(rng, world_id))

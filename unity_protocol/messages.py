@@ -486,8 +486,8 @@ class BatchAction(WireModel):
     the world id is 'unknown' and the episode and step None where the refused part did not say them readably)."""
 
     world_id: str = Field(max_length=MAX_TEXT)
-    episode_id: Count | None
-    step: Count | None
+    episode_id: Count | None = None  # a refusal omits what it could not read (the encoder leaves None out)
+    step: Count | None = None
     planner_latency_ms: FiniteFloat = Field(0.0, ge=0, le=1e7)
     safety: SafetyVerdict | None = None
     error: BatchError | None = Field(None, description="set: refused, and this world has no rows in the arrays")
