@@ -699,7 +699,10 @@ class Server:
                 )
             self._hello(hello, event)
         else:
-            self._reply(event.query, event.key, encode(self.info()))
+            # On this server's own key, not the query's (a wildcard for discovery): Zenoh's default consolidation
+            # keeps one reply per key, so replies on one shared key hid every server but one.
+            own = keys.server_info(self.server_id) if event.kind == "info" else event.key
+            self._reply(event.query, own, encode(self.info()))
 
     def _check_room(self, world_id: str) -> None:
         """ProtocolError(RATE_LIMITED) for a hello of a new world while the server holds its most worlds."""

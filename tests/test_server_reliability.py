@@ -7,6 +7,7 @@ import struct
 import time
 
 import pytest
+import zenoh
 
 from bridge.client import WorldClient, discover_servers
 from bridge.endpoints import free_endpoint
@@ -329,6 +330,35 @@ def test_two_servers_on_one_mesh_each_world_served_by_one_and_moved_when_its_ser
     for world_id in worlds:  # every step planned exactly once, by one server or the other
         assert first_steps.get(world_id, 0) + second_steps.get(world_id, 0) == steps_per_world, world_id
     assert all("first" in served_by[w] for w in on_second)
+
+
+@pytest.mark.parametrize("consolidation", ["default", "none"])
+def test_discovery_as_the_docs_tell_a_client_finds_every_server(endpoint, consolidation):
+    """A client written from the contract queries bcssn/v1/server/*/info with target ALL; Zenoh's default
+    consolidation keeps one reply per key, so each server must answer on its own key, not the query's."""
+    first = start(endpoint, server_id="first")
+    second = Server(
+        ServerSettings(connect=[endpoint], planner="constant-velocity", server_id="second"),
+        make_planner("constant-velocity"),
+    ).start()
+    options = {} if consolidation == "default" else {"consolidation": zenoh.ConsolidationMode.NONE}
+    session = open_session("client", connect=[endpoint])
+
+    def found() -> list[str]:
+        answers = session.get(keys.ALL_SERVERS_INFO, target=zenoh.QueryTarget.ALL, timeout=2.0, **options)
+        return sorted(decode(r.ok.payload.to_bytes()).server_id for r in answers if r.ok is not None)
+
+    try:
+        assert wait_until(lambda: found() == ["first", "second"], timeout_s=20.0)
+        replies = [r for r in session.get(keys.ALL_SERVERS_INFO, target=zenoh.QueryTarget.ALL, timeout=2.0)]
+        assert sorted(str(r.ok.key_expr) for r in replies if r.ok is not None) == [
+            keys.server_info("first"),
+            keys.server_info("second"),
+        ]
+    finally:
+        session.close()
+        second.stop()
+        first.stop()
 
 
 def replies_on_all_servers(endpoint: str) -> list[ServerInfo]:
