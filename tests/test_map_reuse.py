@@ -2,6 +2,9 @@
 episodes on the same roads as a reference, the server plans them on the map it kept, and a reference the
 server does not have is refused with no_map and answered by the whole map."""
 
+import hashlib
+import json
+
 import pytest
 
 from bridge.client import WorldClient
@@ -9,8 +12,11 @@ from bridge.endpoints import free_endpoint
 from model.planners.registry import make_planner
 from server.server import Server
 from server.settings import ServerSettings
+from unity_protocol import keys
 from unity_protocol.codec import decode, encode, map_content_hash
 from unity_protocol.errors import ErrorCode, ProtocolError
+from unity_protocol.fuzz import frame
+from unity_protocol.golden import GOLDEN_DIR, MAP_HASH_VECTOR, map_hash_vector
 from unity_protocol.messages import Action, MapMessage, WorldHello
 from world.probe import probe_map, probe_observation
 from world.sim import MockWorld
@@ -96,3 +102,27 @@ def test_worlds_on_one_town_share_one_verified_map_and_a_false_digest_is_refused
         with pytest.raises(ProtocolError) as refused:
             b.send_map(false)
         assert (refused.value.code, refused.value.field) == (ErrorCode.INVALID, "map_hash")
+
+
+def test_the_map_hash_vector_is_the_digest_of_its_canonical_text_and_what_the_code_writes():
+    vector = json.loads((GOLDEN_DIR / MAP_HASH_VECTOR).read_text())
+    assert vector == json.loads(json.dumps(map_hash_vector()))
+    assert hashlib.blake2b(vector["canonical_text"].encode(), digest_size=16).hexdigest() == vector["map_hash"]
+    assert '"successors":[],"speed_limit_mps":13.9' in vector["canonical_text"]  # defaults the sender left out
+
+
+def test_a_map_written_by_hand_without_default_fields_is_accepted_with_the_vectors_digest(server):
+    """What a world written from the contract alone sends: its own JSON, default fields left out."""
+    running, endpoint = server
+    vector = json.loads((GOLDEN_DIR / MAP_HASH_VECTOR).read_text())
+    body = {"protocol_version": "1.2.0", "world_id": "hand", "episode_id": 0, **vector["map"]}
+    payload = frame({"type": "map", "body": {**body, "map_hash": vector["map_hash"]}, "arrays": []})
+    with WorldClient(WorldHello(world_id="hand"), connect=[endpoint], reconnect_deadline_s=20.0) as world:
+        assert world.server_id is not None
+        answers = [
+            decode(r.ok.payload.to_bytes())
+            for r in world._require_session().get(keys.map_("hand", world.server_id), payload=payload, timeout=5.0)
+            if r.ok is not None
+        ]
+        assert [type(a).__name__ for a in answers] == ["ServerInfo"], answers
+        assert running.worlds.get("hand").hashed_maps.get(vector["map_hash"]) is not None

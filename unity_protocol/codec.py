@@ -71,10 +71,18 @@ def encode(message: Message) -> bytes:
 
 
 def map_content_hash(message: MapMessage) -> str:
-    """The digest a MapMessage's ``map_hash`` carries: BLAKE2b-128 (hex) of the compact JSON of its lanes,
-    crosswalks and route, so two episodes on one road network share it whatever their ids, scenario or seed."""
-    content = message.model_dump_json(include={"lanes", "crosswalks", "route"})
-    return hashlib.blake2b(content.encode(), digest_size=16).hexdigest()
+    """The digest a MapMessage's ``map_hash`` carries: BLAKE2b-128 (hex) of ``map_canonical_text``, so two episodes
+    on one road network share it whatever their ids, scenario or seed."""
+    return hashlib.blake2b(map_canonical_text(message).encode(), digest_size=16).hexdigest()
+
+
+def map_canonical_text(message: MapMessage) -> str:
+    """The map's roads as the digest reads them: compact JSON (no spaces) of ``lanes``, ``crosswalks`` and ``route``
+    in that order, each lane's fields in the schema's order with every field present (defaults filled in, so a
+    sender that leaves one out hashes the same text), numbers as shortest round-trip decimals that keep a ``.0``
+    (``13.9``, ``0.0``, ``-0.0``) with exponents written ``1e-6`` below 1e-5 (serde_json's form). The golden
+    vector ``golden/map_hash.json`` holds a map as a sender may write it, this text and its digest."""
+    return message.model_dump_json(include={"lanes", "crosswalks", "route"})
 
 
 def decode(data: bytes | bytearray | memoryview, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Message:

@@ -6,13 +6,14 @@ The vectors are a 1.0.0 sender's bytes: every later 1.x receiver must read them 
 Regenerate with ``bcssn-sim protocol golden`` only when the contract changes on purpose.
 """
 
+import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from unity_protocol import messages
-from unity_protocol.codec import encode
+from unity_protocol.codec import encode, map_canonical_text, map_content_hash
 from unity_protocol.errors import ErrorCode
 from unity_protocol.messages import AgentLabel, CollisionType
 
@@ -173,6 +174,26 @@ def batch_golden_messages() -> dict[str, messages.Message]:
     }
 
 
+MAP_HASH_VECTOR = "map_hash.json"
+"""A map as a sender may write it (default fields left out), the canonical text its digest reads, and the digest."""
+
+
+def map_hash_vector() -> dict[str, Any]:
+    sent = {
+        "lanes": [
+            {
+                "lane_id": "main",
+                "centerline": [[0.0, 0.1], [1e-6, -0.0], [123456.789, 2.5e-7]],
+                "left_boundary": [[0.0, 1.75], [100.0, 1.75]],
+                "right_boundary": [[0.0, -1.75], [100.0, -1.75]],
+            }
+        ],
+        "route": ["main"],
+    }
+    message = messages.MapMessage.model_validate({"world_id": "w", "episode_id": 0, **sent})
+    return {"map": sent, "canonical_text": map_canonical_text(message), "map_hash": map_content_hash(message)}
+
+
 def write_golden(directory: Path = GOLDEN_DIR) -> list[Path]:
     """Write every golden vector (the batch messages' under ``batch/``); returns the paths written."""
     paths = []
@@ -182,4 +203,6 @@ def write_golden(directory: Path = GOLDEN_DIR) -> list[Path]:
             path = folder / f"{name}.bin"
             path.write_bytes(encode(message))
             paths.append(path)
-    return paths
+    vector = directory / MAP_HASH_VECTOR
+    vector.write_text(json.dumps(map_hash_vector(), indent=2) + "\n")
+    return [*paths, vector]
