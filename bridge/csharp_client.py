@@ -13,6 +13,7 @@ builds the client and prints its one JSON line.
 """
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -40,6 +41,15 @@ class CSharpUnavailable(RuntimeError):
 
 class ZenohcUnavailable(CSharpUnavailable):
     """The zenoh-c stand-in could not be fetched (no index, no network)."""
+
+
+def package_protocol_version() -> str:
+    """The protocol version the Unity package speaks (``WireVersion.Current``), which may trail Python's."""
+    source = (PACKAGE / "Runtime" / "Protocol" / "WireVersion.cs").read_text()
+    found = re.search(r'const string Current = "([0-9]+\.[0-9]+\.[0-9]+)"', source)
+    if found is None:
+        raise RuntimeError("WireVersion.cs no longer declares Current")
+    return found.group(1)
 
 
 def tool(name: str) -> str:

@@ -51,7 +51,9 @@ def _write_reference_client_bytes(directory: Path) -> None:
         ),
         UnityAgent(UnityBody(position=np.array([3.5, 0.0, 15.0])), 4, 0.75, 0.75, AgentLabel.PEDESTRIAN),
     ]
+    version = csharp.package_protocol_version()  # the bytes the package writes carry its own version
     observation = Observation(
+        protocol_version=version,
         world_id="unity-ref",
         episode_id=2,
         step=7,
@@ -63,7 +65,9 @@ def _write_reference_client_bytes(directory: Path) -> None:
         UnityLane("main", np.array([[0.0, 0.0, -50.0], [0.0, 0.0, 800.0]]), 3.5, ["next"]),
         UnityLane("cross", np.array([[-100.0, 0.0, 200.0], [100.0, 0.0, 200.0]]), 3.0),
     ]
-    road = MapMessage(world_id="unity-ref", episode_id=2, lanes=[lane(x) for x in lanes], route=["main"])
+    road = MapMessage(
+        protocol_version=version, world_id="unity-ref", episode_id=2, lanes=[lane(x) for x in lanes], route=["main"]
+    )
     directory.mkdir()
     (directory / "observation.bin").write_bytes(encode(observation))
     (directory / "map.bin").write_bytes(encode(road))

@@ -187,8 +187,7 @@ def serve_worlds(
                         break
                     continue
                 report(EpisodeDone(metrics=metrics))
-        if act.braked:
-            log.warning("world %s braked on %s planner errors", hello.world_id, dict(act.braked))
+        _tell_braked(hello.world_id, act)
 
     with SharedSession(options.connect, options.zenoh_config) as session:
         threads = [
@@ -285,7 +284,14 @@ def serve_pool(
             finally:
                 for member in members:
                     member.client.close()
+                    _tell_braked(member.client.world_id, member.act)
     return _connected(infos, refusals, options)
+
+
+def _tell_braked(world_id: str, act: Act) -> None:
+    """One line per world that braked through planner failures (the steps are not the planner's)."""
+    if isinstance(act, BrakeOnPlannerError) and act.braked:
+        log.warning("world %s braked on %s planner errors", world_id, dict(act.braked))
 
 
 def _connect(
