@@ -29,13 +29,13 @@ class InboxLimits:
     inbox_messages: int
     inbox_bytes: int
     max_message_bytes: int
-    world_maps_per_s: float = 8.0
-    """Maps a world may send per second (a burst of twice that): a map costs the loop a decode and a conversion
-    (~13 ms for 0.2 MB of lanes), a step a fraction of it, and a world sends one map per episode."""
-    inbox_sources: int = 2 * 1024 + 16
+    inbox_sources: int
     """Sources tracked at once (the server passes twice its max_worlds, plus the shared keys): a message from a new
     source past it is refused unread. Source names are the senders' choice (world ids in keys), and each costs a
     queue and three buckets until it has been idle IDLE_SOURCE_S: invented ids must not grow that table."""
+    world_maps_per_s: float = 8.0
+    """Maps a world may send per second (a burst of twice that): a map costs the loop a decode and a conversion
+    (~13 ms for 0.2 MB of lanes), a step a fraction of it, and a world sends one map per episode."""
 
 
 class Admission(str):

@@ -697,6 +697,7 @@ class Server:
                     f"{keys.SERVER_INFO} takes a WorldHello payload, got {hello.kind}",
                     field="type",
                 )
+            self._check_room(hello.world_id)  # a hello on its own key was checked before it was parsed
             self._hello(hello, event)
         else:
             # On this server's own key, not the query's (a wildcard for discovery): Zenoh's default consolidation
@@ -713,7 +714,6 @@ class Server:
             )
 
     def _hello(self, hello: WorldHello, event: _Event) -> None:
-        self._check_room(hello.world_id)
         self.worlds.register(hello)
         if self.wire_log is not None and event.payload is not None:
             self.wire_log.record(hello.world_id, hello, event.payload)

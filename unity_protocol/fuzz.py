@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from unity_protocol import keys
 from unity_protocol.codec import MAGIC, decode, decode_batch_reply, encode
 from unity_protocol.golden import batch_golden_messages
-from unity_protocol.messages import EgoState, Message, Observation
+from unity_protocol.messages import EgoState, Message, Observation, ObservationBatch
 
 _Case = Callable[[random.Random, str], bytes]
 
@@ -173,7 +173,7 @@ def _valid_batch(pool_id: str) -> tuple[dict, bytes]:
     """The header and array bytes of a valid two-world ObservationBatch of ``pool_id`` (the golden one's worlds,
     renamed): its worlds never said hello in that pool, so even unbroken it plans nothing."""
     golden = batch_golden_messages()["observation_batch"]
-    assert hasattr(golden, "worlds")
+    assert isinstance(golden, ObservationBatch)
     worlds = [w.model_copy(update={"world_id": f"{pool_id}-{i}"}) for i, w in enumerate(golden.worlds)]
     wire = encode(golden.model_copy(update={"pool_id": pool_id, "worlds": worlds}))
     (length,) = struct.unpack_from("<I", wire, 4)

@@ -7,6 +7,7 @@ of that network instead of the router. ``--listen ENDPOINT`` is where a session 
 """
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
 
 from bcssn_sim.run.config import MAX_WORLDS
@@ -97,3 +98,12 @@ def add_mock_world_arguments(parser: argparse.ArgumentParser, ego_model_default:
         default="privileged",
         help="camera: the world also sends a front camera's pixel detections and the server plans on them",
     )
+
+
+def print_or_write_schema(out: Path | None, text: Callable[[], str], write: Callable[[Path], Path]) -> int:
+    """A ``schema`` sub-command: the schema on stdout, or written to ``out`` (its path printed)."""
+    if out:
+        print(write(out))
+    else:
+        print(text(), end="")
+    return 0

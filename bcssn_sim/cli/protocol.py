@@ -4,6 +4,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from bcssn_sim.cli.arguments import print_or_write_schema
 from unity_protocol.csharp_codegen import CSHARP_PATH, REGENERATE_COMMAND, StaleSchema, csharp_text, write_csharp
 from unity_protocol.golden import GOLDEN_DIR, write_golden
 from unity_protocol.schema import SCHEMA_PATH, schema_text, write_schema
@@ -30,11 +31,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _schema(args: argparse.Namespace) -> int:
-    if args.out:
-        print(write_schema(args.out))
-    else:
-        print(schema_text(), end="")
-    return 0
+    return print_or_write_schema(args.out, schema_text, write_schema)
 
 
 def _golden(args: argparse.Namespace) -> int:

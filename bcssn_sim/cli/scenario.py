@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from bcssn_sim.cli.arguments import non_negative_int
+from bcssn_sim.cli.arguments import non_negative_int, print_or_write_schema
 
 if TYPE_CHECKING:  # world's imports (numpy, the town) wait for the command to run
     from world.scenario_sampling import SampledEpisode
@@ -53,40 +53,36 @@ def _validate(args: argparse.Namespace) -> int:
     return 2 if invalid else 0
 
 
-def _sampled(text: str, seed: int) -> "SampledEpisode":
-    """The episode ``seed`` draws of a scenario file, or of a known scenario's name."""
-    from world.scenario_loading import load_scenario
-    from world.scenario_sampling import sample
+def _sampled(command: str, text: str, seed: int) -> "SampledEpisode | None":
+    """The episode ``seed`` draws of a scenario file, or of a known scenario's name; None (said on stderr, as
+    ``bcssn-sim scenario COMMAND: ...``) when the file or the name is not one."""
+    from world.scenario_loading import ScenarioFileError, load_scenario
+    from world.scenario_sampling import ScenarioError, sample
     from world.scenarios import builtin_catalogue
 
     path = Path(text)
-    scenario = load_scenario(path) if path.is_file() else builtin_catalogue().entry(text).scenario
-    return sample(scenario, seed)
+    try:
+        scenario = load_scenario(path) if path.is_file() else builtin_catalogue().entry(text).scenario
+        return sample(scenario, seed)
+    except (ScenarioFileError, ScenarioError, ValueError) as exc:
+        print(f"bcssn-sim scenario {command}: {exc}", file=sys.stderr)
+        return None
 
 
 def _show(args: argparse.Namespace) -> int:
-    from world.scenario_loading import ScenarioFileError
-    from world.scenario_sampling import ScenarioError
-
-    try:
-        episode = _sampled(args.scenario, args.seed)
-    except (ScenarioFileError, ScenarioError, ValueError) as exc:
-        print(f"bcssn-sim scenario show: {exc}", file=sys.stderr)
+    episode = _sampled("show", args.scenario, args.seed)
+    if episode is None:
         return 2
     print(episode.model_dump_json(indent=2))
     return 0
 
 
 def _render(args: argparse.Namespace) -> int:
-    from world.scenario_loading import ScenarioFileError
     from world.scenario_render import write_png
-    from world.scenario_sampling import ScenarioError
     from world.scenarios import to_scenario
 
-    try:
-        episode = _sampled(args.scenario, args.seed)
-    except (ScenarioFileError, ScenarioError, ValueError) as exc:
-        print(f"bcssn-sim scenario render: {exc}", file=sys.stderr)
+    episode = _sampled("render", args.scenario, args.seed)
+    if episode is None:
         return 2
     try:
         print(write_png(to_scenario(episode), args.out))
@@ -99,8 +95,4 @@ def _render(args: argparse.Namespace) -> int:
 def _schema(args: argparse.Namespace) -> int:
     from world.scenario_format import schema_text, write_schema
 
-    if args.out:
-        print(write_schema(args.out))
-    else:
-        print(schema_text(), end="")
-    return 0
+    return print_or_write_schema(args.out, schema_text, write_schema)
